@@ -1,0 +1,195 @@
+"""Run summaries and run directories (the contract other tools read).
+
+``summary.json`` keys are documented in the README; :func:`summarize` is the
+single place they are produced, used by ``satqnet run``, the sweeps and the
+ROS controller node alike.
+"""
+
+import json
+import math
+import os
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .config import config_hash, dump_config
+from .stats import series_summary
+from .waits import waits_summary
+
+__all__ = [
+    "summarize",
+    "summary_json",
+    "epochs_table",
+    "write_epochs_parquet",
+    "RunDir",
+    "default_run_dir",
+    "format_summary_table",
+]
+
+SERIES = ("S", "E", "lcc_frac", "city_frac")
+
+
+def _clean(obj):
+    """JSON-safe copy: numpy scalars to Python, NaN/inf to None."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [_clean(v) for v in obj.tolist()]
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def summarize(trace, cfg, scenario_counts, timing=None):
+    """The ``summary.json`` dict of a complete trace.
+
+    Parameters
+    ----------
+    trace : engine.Trace
+    cfg : dict
+        Resolved config.
+    scenario_counts : dict
+        ``n_satellites``, ``n_stations``, ``n_cities`` and ``period_s`` (the
+        primary-shell orbital period used for phase bins).
+    timing : dict, optional
+        Wall-clock block, kept apart from the reproducible content.
+    """
+    a = cfg["analysis"]
+    method = a["tau_method"]
+    dt = trace.step_s
+    series = {name: series_summary(np.asarray(getattr(trace, name), dtype=np.float64), method)
+              for name in SERIES}
+    waits = []
+    for crit in a["criteria"]:
+        for ti, theta in enumerate(trace.thresholds):
+            acc = trace.accumulation_s(crit, ti)
+            for wi, n in enumerate(trace.windows_n):
+                up = trace.up(crit, ti, wi)
+                block = waits_summary(up, dt, accum_s=acc, tau_method=method, t0_s=0.0,
+                                      period_s=scenario_counts.get("period_s"), n_bins=a["phase_bins"])
+                entry = {"criterion": crit, "threshold": float(theta), "window_s": float(n * dt)}
+                entry.update(block)
+                waits.append(entry)
+    out = {
+        "version": __version__,
+        "config_hash": config_hash(cfg),
+        "n_satellites": int(scenario_counts["n_satellites"]),
+        "n_stations": int(scenario_counts["n_stations"]),
+        "n_cities": int(scenario_counts["n_cities"]),
+        "n_epochs": int(trace.n_epochs),
+        "step_s": float(dt),
+        "series": series,
+        "waits": waits,
+    }
+    if timing is not None:
+        out["timing"] = dict(timing)
+    return _clean(out)
+
+
+def summary_json(summary):
+    """Deterministic JSON text of a summary."""
+    return json.dumps(summary, indent=2, sort_keys=False, allow_nan=False) + "\n"
+
+
+def epochs_table(trace):
+    """Per-epoch columns of ``epochs.parquet`` as a dict of arrays."""
+    return {
+        "t_s": trace.t_s,
+        "lcc_frac": np.asarray(trace.lcc_frac, dtype=np.float64),
+        "city_frac": np.asarray(trace.city_frac, dtype=np.float64),
+        "S": np.asarray(trace.S, dtype=np.float64),
+        "E": np.asarray(trace.E, dtype=np.float64),
+        "n_edges": np.asarray(trace.n_edges, dtype=np.int64),
+    }
+
+
+def write_epochs_parquet(trace, path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols = epochs_table(trace)
+    table = pa.table({k: pa.array(v) for k, v in cols.items()})
+    pq.write_table(table, str(path))
+
+
+def default_run_dir(cfg, root="runs"):
+    """``runs/<UTC timestamp>-<config hash>``."""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    return Path(root) / f"{stamp}-{config_hash(cfg)}"
+
+
+class RunDir:
+    """A run directory that is marked incomplete until its summary lands.
+
+    ``INCOMPLETE`` is written first and removed only after ``summary.json``
+    is in place (written to a temporary name and renamed), so an interrupted
+    run never leaves a summary that looks complete.
+    """
+
+    MARKER = "INCOMPLETE"
+
+    def __init__(self, path, cfg):
+        self.path = Path(path)
+        self.path.mkdir(parents=True, exist_ok=True)
+        (self.path / self.MARKER).write_text("run started; no summary yet\n")
+        (self.path / "config.resolved.yaml").write_text(dump_config(cfg))
+
+    def mark_interrupted(self, reason):
+        (self.path / self.MARKER).write_text(f"run interrupted: {reason}\n")
+
+    def write_summary(self, summary):
+        tmp = self.path / "summary.json.tmp"
+        tmp.write_text(summary_json(summary))
+        os.replace(tmp, self.path / "summary.json")
+
+    def finish(self):
+        marker = self.path / self.MARKER
+        if marker.exists():
+            marker.unlink()
+
+
+def _fmt(v, unit="s"):
+    if v is None:
+        return "inf" if unit == "s" else "-"
+    return f"{v:.1f}"
+
+
+def format_summary_table(summary, window_s=None, criterion="city"):
+    """Terminal table of a summary: counts, mean S +- SE, waits per threshold."""
+    s = summary["series"]["S"]
+    lines = [
+        f"stations {summary['n_stations']}   satellites {summary['n_satellites']}   "
+        f"cities {summary['n_cities']}   epochs {summary['n_epochs']}",
+        f"mean S = {s['mean']:.4g} +- {s['se']:.2g} ebit/s (tau_int {s['tau_int']:.3g}, N_eff {s['n_eff']:.4g})"
+        if s["mean"] is not None and s["se"] is not None else "mean S = n/a",
+        f"mean city fraction = {summary['series']['city_frac']['mean']:.4f}   "
+        f"mean LCC fraction = {summary['series']['lcc_frac']['mean']:.4f}",
+    ]
+    if window_s is None:
+        window_s = min(w["window_s"] for w in summary["waits"])
+    rows = [w for w in summary["waits"] if w["criterion"] == criterion and w["window_s"] == window_s]
+    lines.append("")
+    lines.append(f"criterion {criterion}, window W = {window_s:g} s")
+    head = f"{'theta':>6} {'up':>6} {'fwd wait':>9} {'censored':>9} {'runs':>6} {'p10':>7} {'p50':>7} {'p90':>7} {'accum':>7}"
+    lines.append(head)
+    lines.append("-" * len(head))
+    for w in rows:
+        d = w["down_runs"]
+        f = w["forward_wait"]
+        acc = w.get("accumulation", {}).get("mean_s")
+        lines.append(
+            f"{w['threshold']:>6.2f} {w['up_fraction']:>6.3f} {_fmt(f['mean_s']):>9} "
+            f"{f['censored_fraction']:>9.3f} {d['count']:>6d} {_fmt(d['p10_s']) if d['count'] else '-':>7} "
+            f"{_fmt(d['p50_s']) if d['count'] else '-':>7} {_fmt(d['p90_s']) if d['count'] else '-':>7} "
+            f"{_fmt(acc):>7}")
+    lines.append("(seconds; fwd wait = mean forward wait over finite values; p10/p50/p90 of down runs)")
+    return "\n".join(lines)

@@ -1,0 +1,51 @@
+"""Build script of satqnet_ros, the ROS 2 nodes over satqnet_core.
+
+Built with ``colcon build`` (ament_python). Each name in ``NODES`` is a module
+``satqnet_ros/<name>.py`` with a ``main()`` and becomes the executable
+``lib/satqnet_ros/<name>``; adding a node is one entry here.
+"""
+
+import glob
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = "satqnet_ros"
+HERE = os.path.dirname(os.path.abspath(__file__))
+NODES = [
+    "orbit_node",
+    "link_service_node",
+    "connectivity_node",
+    "controller_node",
+]
+
+
+def _package_files(pattern):
+    """Files matching ``pattern`` relative to this file (sources of ``data_files``)."""
+    return sorted(glob.glob(pattern, root_dir=HERE))
+
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    description="ROS 2 nodes of the satqnet quantum-network backbone digital twin",
+    license="Apache-2.0",
+    maintainer="satqnet developers",
+    maintainer_email="dev@satqnet.org",
+    python_requires=">=3.11",
+    packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/launch", _package_files("launch/*.launch.py")),
+        ("share/" + PACKAGE + "/config", _package_files("config/*.yaml")),
+    ],
+    # rclpy and the message packages come from the ROS install (package.xml),
+    # not from PyPI metadata: declaring them here would make setuptools'
+    # script wrappers demand distributions that ROS does not register.
+    install_requires=["setuptools"],
+    entry_points={
+        "console_scripts": [f"{name} = {PACKAGE}.{name}:main" for name in NODES],
+    },
+    zip_safe=False,
+)

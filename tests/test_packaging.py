@@ -1,0 +1,149 @@
+"""The colcon install space: ament index, install layout, commands, one DDS round trip.
+
+These tests read the environment that ``source install/setup.bash`` makes.
+Outside it (e.g. ``PYTHONPATH=src/satqnet_core pytest``) they skip, except
+under ``make test``, which sets SATQNET_REQUIRE_INSTALL and turns a missing
+install space into a failure.
+"""
+
+import ast
+import importlib.metadata
+import importlib.util
+import os
+import pathlib
+import shutil
+import subprocess
+
+import pytest
+
+from rosutil import spin_until
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+PACKAGES = ("satqnet_core", "satqnet_ros")
+# The node executables of ARCHITECTURE.md "ROS package".
+NODES = ("orbit_node", "link_service_node", "connectivity_node", "controller_node")
+# satqnet_core must run without ROS (pip install -e src/satqnet_core): no
+# rclpy, no generated interfaces. (A guarded ament_index_python lookup is fine.)
+ROS_MODULE_ROOTS = {"rclpy", "rosidl_runtime_py", "rosidl_parser"}
+ROS_MODULE_SUFFIXES = ("_msgs", "_srvs", "_interfaces")
+
+
+def _missing_install(reason):
+    if os.environ.get("SATQNET_REQUIRE_INSTALL"):
+        pytest.fail(reason)
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="module")
+def prefixes():
+    """Install prefix of each package, as the ament index resolves it."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    except ImportError:
+        _missing_install("ament_index_python is not importable")
+    found = {}
+    for package in PACKAGES:
+        try:
+            found[package] = pathlib.Path(get_package_prefix(package))
+        except (PackageNotFoundError, OSError) as error:
+            _missing_install(f"{package} not in the ament index ({error}); source install/setup.bash")
+    return found
+
+
+def _console_scripts(distribution):
+    entry_points = importlib.metadata.distribution(distribution).entry_points
+    return {ep.name: ep.value for ep in entry_points if ep.group == "console_scripts"}
+
+
+def test_ament_index_resolves_both_packages(prefixes):
+    from ament_index_python.packages import get_package_share_directory
+
+    for package, prefix in prefixes.items():
+        share = pathlib.Path(get_package_share_directory(package))
+        assert share == prefix / "share" / package
+        assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / package).is_file()
+        manifest = (share / "package.xml").read_text()
+        assert f"<name>{package}</name>" in manifest
+        assert "<build_type>ament_python</build_type>" in manifest
+
+
+def test_core_share_carries_the_repository_config(prefixes):
+    installed = prefixes["satqnet_core"] / "share" / "satqnet_core" / "config"
+    repo = REPO_ROOT / "config"
+    expected = {p.name for pattern in ("*.yaml", "*.csv") for p in repo.glob(pattern)}
+    assert {p.name for p in installed.iterdir()} == expected
+    for name in expected:
+        assert (installed / name).read_bytes() == (repo / name).read_bytes()
+
+
+def test_every_node_has_an_executable_in_lib(prefixes):
+    scripts = _console_scripts("satqnet_ros")
+    assert set(NODES) <= set(scripts)
+    lib = prefixes["satqnet_ros"] / "lib" / "satqnet_ros"
+    for name, target in scripts.items():
+        assert target == f"satqnet_ros.{name}:main"
+        executable = lib / name
+        assert executable.is_file(), f"{executable} missing: rebuild with `make build`"
+        assert os.access(executable, os.X_OK)
+
+
+def test_satqnet_command_is_on_path(prefixes):
+    assert _console_scripts("satqnet_core") == {"satqnet": "satqnet_core.cli:main"}
+    found = shutil.which("satqnet")
+    assert found is not None
+    assert pathlib.Path(found) == prefixes["satqnet_core"] / "bin" / "satqnet"
+
+
+def test_satqnet_help_runs(prefixes):
+    if importlib.util.find_spec("satqnet_core.cli") is None:
+        pytest.skip("satqnet_core/cli.py is not written yet")
+    done = subprocess.run(["satqnet", "--help"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "run" in done.stdout
+
+
+def _imported_roots(path):
+    roots = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            roots.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            roots.add(node.module.split(".")[0])
+    return roots
+
+
+def test_core_imports_nothing_from_ros():
+    sources = sorted((REPO_ROOT / "src" / "satqnet_core" / "satqnet_core").rglob("*.py"))
+    assert sources
+    offenders = {
+        path.name: sorted(
+            root for root in _imported_roots(path)
+            if root in ROS_MODULE_ROOTS or root.endswith(ROS_MODULE_SUFFIXES)
+        )
+        for path in sources
+    }
+    assert {name: roots for name, roots in offenders.items() if roots} == {}
+
+
+def test_string_round_trip_on_loopback(rclpy_context, ros_domain_id):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert rclpy_context.get_domain_id() == ros_domain_id
+    node = rclpy.create_node("packaging_smoke", context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    try:
+        received = []
+        node.create_subscription(String, "satqnet_smoke", lambda msg: received.append(msg.data), 10)
+        publisher = node.create_publisher(String, "satqnet_smoke", 10)
+        # Volatile QoS drops what is sent before discovery: keep sending until heard.
+        node.create_timer(0.05, lambda: publisher.publish(String(data="satqnet")))
+        executor.add_node(node)
+        assert spin_until(executor, lambda: bool(received), timeout_s=30.0)
+        assert received[0] == "satqnet"
+    finally:
+        executor.shutdown()
+        node.destroy_node()
