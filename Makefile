@@ -49,24 +49,27 @@ IN_ENV := source $(VENV)/bin/activate && \
 
 .PHONY: help venv build run test clean distclean
 
-# The venv and the install space hold absolute paths (shebangs, symlinks); a
+# The venv and the install space hold absolute paths (shebangs, symlinks): a
 # stamp written in another directory (a moved or copied tree) forces a remake.
+# The build stamp also records the set of build inputs, so a removed launch or
+# config file, which no timestamp reveals, forces a clean install too.
+BUILD_STAMP_LINE := $(CURDIR) $(sort $(BUILD_INPUTS))
 ifneq ($(wildcard $(VENV_STAMP)),)
 ifneq ($(file < $(VENV_STAMP)),$(CURDIR))
 .PHONY: $(VENV_STAMP)
 endif
 endif
 ifneq ($(wildcard $(BUILD_STAMP)),)
-ifneq ($(file < $(BUILD_STAMP)),$(CURDIR))
+ifneq ($(file < $(BUILD_STAMP)),$(BUILD_STAMP_LINE))
 .PHONY: $(BUILD_STAMP)
 endif
 endif
 
 help:
-	@echo "make run  [ARGS=...]         satqnet run \$$ARGS (e.g. ARGS=\"--set time.horizon_s=600\")"
-	@echo "make test [TESTS=...] [PYTEST_ARGS=...]  python -m pytest tests/"
-	@echo "make build                   venv + colcon build only"
-	@echo "make clean | distclean       drop build/install/log | also .venv and caches"
+	@echo 'make run   [ARGS="--set time.horizon_s=600"]     satqnet run $$ARGS'
+	@echo 'make test  [TESTS=tests/x.py] [PYTEST_ARGS=...]  python -m pytest $$TESTS'
+	@echo 'make build                                       venv + colcon build only'
+	@echo 'make clean | distclean                           drop build/ install/ log/ | also .venv and caches'
 
 venv: $(VENV_STAMP)
 
@@ -81,13 +84,13 @@ $(VENV_STAMP): requirements.txt
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install -q --upgrade pip==$(PIP_VERSION)
 	$(VENV)/bin/python -m pip install -q -r requirements.txt
-	echo "$(CURDIR)" > $@
+	@echo "$(CURDIR)" > $@
 
 $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
-	@if [ -f $@ ] && [ "$$(cat $@)" != "$(CURDIR)" ]; then \
-	  echo "install/ was made in $$(cat $@): building anew"; rm -rf build install log; fi
+	@if [ -f $@ ] && [ "$$(cat $@)" != "$(BUILD_STAMP_LINE)" ]; then \
+	  echo "install/ was made elsewhere or from other files: building anew"; rm -rf build install log; fi
 	source $(VENV)/bin/activate && colcon build --symlink-install --base-paths src $(COLCON_ARGS)
-	echo "$(CURDIR)" > $@
+	@echo "$(BUILD_STAMP_LINE)" > $@
 
 run: $(BUILD_STAMP)
 	$(IN_ENV) && satqnet run $(ARGS)

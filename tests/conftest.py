@@ -29,6 +29,11 @@ _domain_id_offset = os.getpid() % _DOMAIN_ID_COUNT
 _domain_id_counter = itertools.count()
 
 
+def pytest_configure(config):
+    # rosidl's parser imports lark, which imports the deprecated sre_* modules.
+    config.addinivalue_line("filterwarnings", "ignore::DeprecationWarning:lark.utils")
+
+
 def next_domain_id():
     """A ROS domain id in 1..100, different for each call within a session."""
     step = next(_domain_id_counter)

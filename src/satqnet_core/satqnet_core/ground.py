@@ -19,8 +19,11 @@ at 0 deg (so after wrapping to [-180, 180) a row runs 0 -> 180 then
 """
 
 import functools
+import hashlib
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -387,8 +390,66 @@ def _in_regions(lat_deg, lon_deg, boxes):
     return inside
 
 
+# Bump when the lattice or snapping algorithm changes: it keys the disk cache.
+_ALGORITHM_VERSION = 1
+
+
+def _cache_dir():
+    """Disk cache of snapped station sets (``$SATQNET_CACHE_DIR`` or ~/.cache/satqnet).
+
+    Snapping needs the 1 km land mask (seconds and ~1.4 GB to load); its
+    result is a pure function of the parameters, so each process that builds
+    the same lattice (sweep workers, the four twin nodes) reads it back from
+    here. Set ``SATQNET_CACHE_DIR=off`` to disable.
+    """
+    env = os.environ.get("SATQNET_CACHE_DIR")
+    if env == "off":
+        return None
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "satqnet"
+
+
+def _cache_key(*params):
+    try:
+        from importlib.metadata import version
+
+        mask_version = version("global-land-mask")
+    except Exception:  # metadata missing: key on the algorithm alone
+        mask_version = "unknown"
+    text = repr((_ALGORITHM_VERSION, mask_version) + params)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
 @functools.lru_cache(maxsize=32)
 def _station_arrays(alpha, d_eq_km, row_spacing_deg, min_spacing_km, land, snap_radius_km, boxes):
+    cache = _cache_dir() if land == "snap" else None
+    path = None
+    if cache is not None:
+        path = cache / f"stations-{_cache_key(alpha, d_eq_km, row_spacing_deg, min_spacing_km, land, snap_radius_km, boxes)}.npz"
+        if path.is_file():
+            try:
+                with np.load(path) as z:
+                    arrays = (z["lat"], z["lon"], z["row"], z["snapped"])
+                for a in arrays:
+                    a.setflags(write=False)
+                return arrays
+            except (OSError, KeyError, ValueError):
+                pass  # unreadable cache entry: recompute and overwrite
+    arrays = _compute_station_arrays(alpha, d_eq_km, row_spacing_deg, min_spacing_km, land, snap_radius_km, boxes)
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+            np.savez(tmp, lat=arrays[0], lon=arrays[1], row=arrays[2], snapped=arrays[3])
+            os.replace(tmp, path)
+        except OSError:
+            pass  # a read-only home is no reason to fail a run
+    return arrays
+
+
+def _compute_station_arrays(alpha, d_eq_km, row_spacing_deg, min_spacing_km, land, snap_radius_km, boxes):
     lat, lon, row = lattice_points(alpha, d_eq_km, row_spacing_deg, min_spacing_km)
     if boxes is not None:
         sel = _in_regions(lat, lon, boxes)

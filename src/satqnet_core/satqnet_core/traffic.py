@@ -66,7 +66,9 @@ def _coordinate(key, text, lo, hi, hi_open):
         value = float(text)
     except ValueError:
         raise ConfigError(key, text, allowed) from None
-    if not math.isfinite(value) or value < lo or value > hi or (hi_open and value == hi):
+    if not math.isfinite(value):
+        raise ConfigError(key, text, allowed)
+    if value < lo or value > hi or (hi_open and value == hi):
         raise ConfigError(key, value, allowed)
     return value
 
