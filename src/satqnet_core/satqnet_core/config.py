@@ -19,6 +19,7 @@ from pathlib import Path
 import yaml
 
 from .errors import ConfigError
+from .link import LINK_DEFAULTS
 
 __all__ = [
     "DEFAULTS",
@@ -63,15 +64,7 @@ DEFAULTS = {
         "regions": None,
     },
     "traffic": {"cities": "config/traffic_matrix.csv"},
-    "link": {
-        "aperture_radius_m": 0.5,
-        "beam_waist_m": 0.10,
-        "wavelength_nm": 810.0,
-        "zenith_transmission": 0.8,
-        "source_rate_hz": 1.0e8,
-        "min_rate_hz": 1.0,
-        "max_zenith_deg": 57.0,
-    },
+    "link": dict(LINK_DEFAULTS),
     "service": {"policy": "mpc", "terminals": 7, "neighborhood": "satellite_nearest"},
     "analysis": {
         "thresholds": [0.5, 0.6, 0.7, 0.8, 0.9, 1.0],
