@@ -1,6 +1,6 @@
 # satqnet: two commands on a machine with Python 3.11, git and make.
 #
-#   make run  [ARGS="--set time.horizon_s=600"]   satqnet run over the baseline
+#   make run  [ARGS="--set time.horizon_s=600"]   the ROS 2 twin over the baseline
 #   make test [TESTS=tests/test_earth.py] [PYTEST_ARGS="-k gmst"]   the test suite
 #
 # Both create what they need and reuse it on the next call:
@@ -66,7 +66,7 @@ endif
 endif
 
 help:
-	@echo 'make run   [ARGS="--set time.horizon_s=600"]     satqnet run $$ARGS'
+	@echo 'make run   [ARGS="--set time.horizon_s=600"]     satqnet twin --processes $$ARGS (the baseline)'
 	@echo 'make test  [TESTS=tests/x.py] [PYTEST_ARGS=...]  python -m pytest $$TESTS'
 	@echo 'make build                                       venv + colcon build only'
 	@echo 'make clean | distclean                           drop build/ install/ log/ | also .venv and caches'
@@ -92,8 +92,11 @@ $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
 	source $(VENV)/bin/activate && colcon build --symlink-install --base-paths src $(COLCON_ARGS)
 	@echo "$(BUILD_STAMP_LINE)" > $@
 
+# The twin: orbit, link-service and connectivity nodes as OS processes, the
+# controller in this one (progress bar in sim time, summary table, run dir).
+# The same numbers as `satqnet run` on the same config.
 run: $(BUILD_STAMP)
-	$(IN_ENV) && satqnet run $(ARGS)
+	$(IN_ENV) && satqnet twin --processes $(ARGS)
 
 # pytest exits 5 when it collected nothing: that is a failure here, not a pass.
 test: $(BUILD_STAMP)

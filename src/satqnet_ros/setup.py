@@ -2,7 +2,9 @@
 
 Built with ``colcon build`` (ament_python). Each name in ``NODES`` is a module
 ``satqnet_ros/<name>.py`` with a ``main()`` and becomes the executable
-``lib/satqnet_ros/<name>``; adding a node is one entry here.
+``lib/satqnet_ros/<name>``; adding a node is one entry here. The shared
+``config/`` (run configs and ``twin.yaml``) is installed by satqnet_core into
+``share/satqnet_core/config``, where the launch file finds it.
 """
 
 import glob
@@ -17,6 +19,7 @@ NODES = [
     "link_service_node",
     "connectivity_node",
     "controller_node",
+    "monitor",
 ]
 
 
@@ -38,11 +41,10 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
         ("share/" + PACKAGE + "/launch", _package_files("launch/*.launch.py")),
-        ("share/" + PACKAGE + "/config", _package_files("config/*.yaml")),
     ],
-    # rclpy and the message packages come from the ROS install (package.xml),
-    # not from PyPI metadata: declaring them here would make setuptools'
-    # script wrappers demand distributions that ROS does not register.
+    # rclpy, the message packages and satqnet_core are ROS dependencies
+    # (package.xml exec_depend), provided by the ROS install and the colcon
+    # workspace; pip metadata keeps to setuptools, as ament_python packages do.
     install_requires=["setuptools"],
     entry_points={
         "console_scripts": [f"{name} = {PACKAGE}.{name}:main" for name in NODES],

@@ -1,0 +1,114 @@
+"""``satqnet twin`` and ``satqnet monitor``: the ROS 2 front-end verbs.
+
+Registered by :func:`satqnet_core.cli.build_parser`. ROS (rclpy and the
+``satqnet_ros`` package) is imported inside the verbs only, so satqnet_core
+keeps working, and its CLI keeps listing these verbs, without ROS.
+"""
+
+import importlib
+import sys
+from pathlib import Path
+
+from .errors import SatqnetError
+
+__all__ = ["register", "cmd_twin", "cmd_monitor"]
+
+
+def _import_ros_package():
+    """Import ``satqnet_ros`` (from the install space, or the source tree next to us)."""
+    try:
+        return importlib.import_module("satqnet_ros.twin")
+    except ImportError as first:
+        src = Path(__file__).resolve().parents[2] / "satqnet_ros"
+        if (src / "satqnet_ros" / "__init__.py").is_file() and str(src) not in sys.path:
+            sys.path.insert(0, str(src))
+            try:
+                return importlib.import_module("satqnet_ros.twin")
+            except ImportError:
+                pass
+        raise SatqnetError(f"this verb needs ROS 2 (rclpy) and the satqnet_ros package: {first}") from None
+
+
+def _positive_float(text):
+    import argparse
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    return v
+
+
+def cmd_twin(args):
+    """Run the ROS 2 twin to the horizon; print the summary table and the run directory."""
+    from .cli import describe_scenario
+    from .config import load_config
+    from .results import default_run_dir, format_summary_table
+    from .scenario import Scenario
+
+    cfg = load_config(args.config, args.overrides)  # bad input fails here, before any node starts
+    print(describe_scenario(Scenario.from_config(cfg)))
+    twin = _import_ros_package()
+    out = Path(args.out) if args.out else default_run_dir(cfg)
+    controller = {"mode": args.mode, "real_time_factor": args.real_time_factor,
+                  "forecast": not args.no_forecast, "lookahead_s": args.lookahead_s}
+    try:
+        res = twin.run_twin(args.config, args.overrides, processes=args.processes, out_dir=out,
+                            controller=controller, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {out} is marked INCOMPLETE (no summary written)", file=sys.stderr)
+        return 130
+    if res.returncode != 0 or res.summary is None:
+        print(f"satqnet twin: the run did not complete; see {out}/INCOMPLETE", file=sys.stderr)
+        return 1
+    t = res.summary.get("timing", {})
+    print()
+    print(format_summary_table(res.summary))
+    print()
+    print(f"wall {res.wall_s:.1f} s ({t.get('steady_epochs_per_s', float('nan')):.0f} epochs/s in lockstep, "
+          f"{'4 processes' if args.processes else '1 process'}; dropped epochs {t.get('dropped_epochs', 0)})")
+    print(f"run directory: {res.run_path}")
+    return 0
+
+
+def cmd_monitor(args):
+    """Print live metrics and waits of a running twin."""
+    import os
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    _import_ros_package()
+    from satqnet_ros.monitor import run_monitor
+
+    rc = run_monitor(namespace=args.namespace, interval_s=args.interval, count=args.count,
+                     timeout_s=args.timeout, criterion=args.criterion)
+    if rc:
+        print(f"satqnet monitor: no metrics on {args.namespace} within {args.timeout:g} s "
+              f"(ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')})", file=sys.stderr)
+    return rc
+
+
+def register(sub, add_config_args):
+    """Add the ``twin`` and ``monitor`` verbs to the ``satqnet`` subparsers."""
+    p = sub.add_parser("twin", help="run the ROS 2 digital twin (lockstep sim time) and write a run directory")
+    add_config_args(p)
+    p.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC timestamp>-<config hash>)")
+    p.add_argument("--processes", action="store_true", help="one OS process per node (default: all in one)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep (default, exact) or realtime (wall-clock paced, may drop epochs)")
+    p.add_argument("--real-time-factor", type=_positive_float, default=1.0, metavar="X",
+                   help="realtime mode: sim seconds per wall second (default 1)")
+    p.add_argument("--lookahead-s", type=_positive_float, default=600.0, metavar="S",
+                   help="forecast look-ahead in sim seconds (default 600)")
+    p.add_argument("--no-forecast", action="store_true", help="skip waits/forecast")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_twin)
+
+    p = sub.add_parser("monitor", help="print live metrics and waits of a running twin")
+    p.add_argument("--namespace", default="/satqnet", help="twin namespace (default /satqnet)")
+    p.add_argument("--interval", type=_positive_float, default=1.0, metavar="S", help="seconds between prints")
+    p.add_argument("--criterion", choices=("city", "lcc"), default="city")
+    p.add_argument("--count", type=int, metavar="N", help="exit after N prints")
+    p.add_argument("--timeout", type=_positive_float, metavar="S", help="exit after S seconds")
+    p.set_defaults(func=cmd_monitor)

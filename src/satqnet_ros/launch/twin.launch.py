@@ -1,0 +1,39 @@
+"""Launch the satqnet twin: orbit, link-service, connectivity and controller nodes.
+
+    ros2 launch satqnet_ros twin.launch.py [params_file:=FILE] [namespace:=satqnet]
+
+All four nodes read one params file (default: config/twin.yaml as installed
+with satqnet_core); the launch ends when the controller exits (it does once
+the run directory is written, unless shutdown_when_done is false).
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+PACKAGE = "satqnet_ros"
+NODE_EXECUTABLES = ("orbit_node", "link_service_node", "connectivity_node", "controller_node")
+PARAMS_FILE = os.path.join(get_package_share_directory("satqnet_core"), "config", "twin.yaml")
+
+
+def generate_launch_description():
+    params = LaunchConfiguration("params_file")
+    namespace = LaunchConfiguration("namespace")
+    nodes = [Node(package=PACKAGE, executable=name, name=name, namespace=namespace, parameters=[params],
+                  output="screen", emulate_tty=True)
+             for name in NODE_EXECUTABLES]
+    controller = nodes[-1]
+    return LaunchDescription([
+        DeclareLaunchArgument("params_file", default_value=PARAMS_FILE,
+                              description="ROS params file of the four nodes"),
+        DeclareLaunchArgument("namespace", default_value="satqnet", description="namespace of every topic"),
+        *nodes,
+        RegisterEventHandler(OnProcessExit(target_action=controller,
+                                           on_exit=[EmitEvent(event=Shutdown(reason="controller finished"))])),
+    ])
