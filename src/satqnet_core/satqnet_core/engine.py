@@ -7,7 +7,10 @@ the same code:
 - :class:`LinkService` (link-service node) turns them into the epoch's edges;
 - :class:`Connectivity` (connectivity node) consumes edge lists in epoch order
   and keeps the instantaneous series and the window forest;
-- :func:`run_trace` is the batch loop over blocks of epochs.
+- :func:`run_trace` is the batch engine: one call of the fused kernel
+  ``kernels.run_block`` per block of epochs (propagation, edges and window
+  forest without Python per epoch), bit-identical to the three seams above
+  run one epoch at a time (tests/test_perf_equivalence.py).
 """
 
 import math
@@ -16,11 +19,34 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .earth import footprint_central_angle_rad
+from .earth import OMEGA_EARTH_RAD_S, R_EARTH_M
 from .graph import WindowForest
-from .kernels import POLICY_BPC, POLICY_MPC, EdgeBuffers, build_station_grid, service_edges
+from .kernels import (
+    C_CANDIDATES,
+    C_EDGES,
+    C_EPOCHS,
+    C_RAW_EDGES,
+    C_REBUILDS,
+    C_VISIBLE,
+    POLICY_BPC,
+    POLICY_MPC,
+    STATUS_CANDIDATES_FULL,
+    EdgeBuffers,
+    ForestArgs,
+    OrbitElements,
+    StationTables,
+    TraceArgs,
+    VisibilityCache,
+    footprint_lambda_rad,
+    link_args,
+    propagate_ecef,
+    rate_sum,
+    run_block,
+    service_edges_tuples,
+    visible_pairs,
+)
 
-__all__ = ["EdgeList", "LinkService", "Connectivity", "Trace", "run_trace"]
+__all__ = ["EdgeList", "LinkService", "Connectivity", "Trace", "run_trace", "orbit_elements", "fast_orbit_matches"]
 
 
 @dataclass
@@ -41,12 +67,11 @@ class EdgeList:
                    np.empty(0, np.float64))
 
 
-class _StationArrays:
-    def __init__(self, station_ecef_m):
-        self.ecef_m = np.ascontiguousarray(station_ecef_m, dtype=np.float64)
-        self.unit = np.ascontiguousarray(self.ecef_m / np.linalg.norm(self.ecef_m, axis=1, keepdims=True))
-        self.lat_rad = np.ascontiguousarray(np.arcsin(np.clip(self.unit[:, 2], -1.0, 1.0)))
-        self.lon_rad = np.ascontiguousarray(np.arctan2(self.unit[:, 1], self.unit[:, 0]))
+def _default_skin_rad(cap_rad):
+    # A wider skin rebuilds the candidate lists less often but checks more
+    # candidates per epoch; at 1 s epochs the cost is flat from a tenth to a
+    # third of the cap radius (550 and 1400 km shells).
+    return min(max(0.2 * cap_rad, 2e-3), 0.1)
 
 
 class LinkService:
@@ -63,37 +88,127 @@ class LinkService:
     hub_nearest : bool
         ``service.neighborhood == "hub_nearest"``.
     n_satellites : int
-        Sizes the edge buffers.
+        Sizes the per-satellite candidate lists.
     max_altitude_m : float
-        Highest shell altitude: sizes the visibility pre-filter cap.
+        Highest shell altitude: sizes the station search grid (any altitude
+        is handled; the cap of each satellite follows its own radius).
+    station_lat_deg, station_lon_deg : (N,) arrays, optional
+        Station coordinates for the MPC ring bearings, as given to
+        ``service.service_edges_reference``; by default derived from the
+        unit vectors. :meth:`from_scenario` passes the station set's.
+    skin_rad : float, optional
+        Extra cap radius of the per-satellite candidate lists (a speed
+        knob only: the edges never depend on it).
+
+    Notes
+    -----
+    State carried between calls (candidate lists, buffers) only makes later
+    epochs faster; every call returns the exact edges of the positions it
+    is given, in any order of calls.
     """
 
-    def __init__(self, station_ecef_m, link, policy, terminals, hub_nearest, n_satellites, max_altitude_m):
+    def __init__(self, station_ecef_m, link, policy, terminals, hub_nearest, n_satellites, max_altitude_m,
+                 station_lat_deg=None, station_lon_deg=None, skin_rad=None):
         self.link = link
         self.terminals = int(terminals)
         self.hub_nearest = bool(hub_nearest)
-        self._st = _StationArrays(station_ecef_m)
-        lam = float(footprint_central_angle_rad(max_altitude_m, link.max_zenith_rad))
-        # conservative pre-filter: the exact zenith test in the kernel decides
-        self._chord = 2.0 * math.sin(lam / 2.0) * (1.0 + 1e-6) + 1e-9
-        self._grid = build_station_grid(self._st.unit, self._chord)
         self._policy = POLICY_MPC if policy == "mpc" else POLICY_BPC
-        self._buf = EdgeBuffers(int(n_satellites), self.terminals, self._policy)
+        ecef = np.ascontiguousarray(station_ecef_m, dtype=np.float64).reshape(-1, 3)
+        rho = float(np.linalg.norm(ecef, axis=1).min()) if ecef.shape[0] else R_EARTH_M
+        lam = float(footprint_lambda_rad(rho + float(max_altitude_m), rho, link.max_zenith_rad))
+        self.skin_rad = float(skin_rad) if skin_rad is not None else _default_skin_rad(lam)
+        cap = min(lam + self.skin_rad, math.pi)
+        self._st = StationTables(ecef, cap, station_lat_deg, station_lon_deg)
+        self._params = link_args(link, self._policy, self.terminals, self.hub_nearest)
+        n_st = self._st.n
+        # a starting size only: the candidate lists double on overflow
+        cand0 = int(16 + 4 * n_st * (1.0 - math.cos(cap)) / 2.0)
+        self._cache = VisibilityCache(int(n_satellites), cand0, self.skin_rad, self.terminals)
+        self._buf = EdgeBuffers(n_st, int(n_satellites), self._policy, self.terminals)
 
     @classmethod
     def from_scenario(cls, scenario):
         alt_m = max(s.altitude_km for s in scenario.constellation.shells) * 1e3
-        return cls(scenario.stations.ecef_m, scenario.link, scenario.policy, scenario.terminals,
-                   scenario.hub_nearest, scenario.n_satellites, alt_m)
+        st = scenario.stations
+        return cls(st.ecef_m, scenario.link, scenario.policy, scenario.terminals,
+                   scenario.hub_nearest, scenario.n_satellites, alt_m,
+                   station_lat_deg=st.lat_deg, station_lon_deg=st.lon_deg)
+
+    @property
+    def n_stations(self):
+        return self._st.n
+
+    @property
+    def counters(self):
+        """Work done so far: candidates, visible pairs, raw and unique edges, list rebuilds, epochs."""
+        c = self._buf.counters
+        return {"candidates": int(c[C_CANDIDATES]), "visible_pairs": int(c[C_VISIBLE]),
+                "raw_edges": int(c[C_RAW_EDGES]), "edges": int(c[C_EDGES]),
+                "rebuilds": int(c[C_REBUILDS]), "epochs": int(c[C_EPOCHS])}
+
+    def _fit(self, n_sat):
+        if n_sat != self._cache.n_sat:
+            self._cache = VisibilityCache(n_sat, self._cache.capacity, self.skin_rad, self.terminals)
+            counters = self._buf.counters
+            self._buf = EdgeBuffers(self._st.n, n_sat, self._policy, self.terminals)
+            self._buf.counters[:] = counters
+
+    def _grow(self, status):
+        if status != STATUS_CANDIDATES_FULL:
+            raise RuntimeError(f"unexpected kernel status {status}")
+        self._cache = self._cache.grown()
+
+    def _tuples(self):
+        # the kernels' argument tuples, rebuilt only when a buffer is replaced
+        key = (id(self._cache), id(self._buf))
+        if getattr(self, "_tup_key", None) != key:
+            self._tup = (self._st.args(), self._cache.args(), self._params, self._buf.args())
+            self._tup_key = key
+        return self._tup
 
     def edges(self, sat_ecef_m):
-        """Edge list for one epoch from (n_sat, 3) ECEF positions in metres."""
+        """Edge list for one epoch from (n_sat, 3) ECEF positions in metres.
+
+        Returns
+        -------
+        EdgeList
+            Unique station pairs a < b sorted by (a, b), the satellite giving
+            the max rate (ties: lowest index) and the rate, 1/s.
+        """
         sat = np.ascontiguousarray(sat_ecef_m, dtype=np.float64)
-        if sat.shape[0] > self._buf.n_sat:
-            self._buf = EdgeBuffers(sat.shape[0], self.terminals, self._policy)
-        a, b, s, r = service_edges(sat, self._st, self._grid, self._chord, self.link,
-                                   self._policy, self.terminals, self.hub_nearest, self._buf)
-        return EdgeList(a, b, s, r)
+        if sat.ndim != 2 or sat.shape[1] != 3:
+            raise ValueError(f"sat_ecef_m must have shape (n_sat, 3), got {sat.shape}")
+        self._fit(sat.shape[0])
+        while True:
+            st, vc, lk, eb = self._tuples()
+            n = service_edges_tuples(sat, st, vc, lk, eb)
+            if n >= 0:
+                break
+            self._grow(n)
+        b = self._buf
+        return EdgeList(b.out_a[:n].copy(), b.out_b[:n].copy(), b.out_s[:n].copy(), b.out_r[:n].copy())
+
+    def visible_pairs(self, sat_ecef_m):
+        """Every visible (satellite, station) pair of one epoch (MODEL.md s5).
+
+        Same result as ``link.visible_pairs_dense`` (the reference): arrays
+        ``sat_idx, station_idx, range_m, cos_zenith`` sorted by satellite,
+        range and station; O(n_sat + candidates) per epoch.
+        """
+        sat = np.ascontiguousarray(sat_ecef_m, dtype=np.float64)
+        if sat.ndim != 2 or sat.shape[1] != 3:
+            raise ValueError(f"sat_ecef_m must have shape (n_sat, 3), got {sat.shape}")
+        vis = getattr(self, "_vis_cache", None)
+        if vis is None or vis.n_sat != sat.shape[0]:
+            vis = VisibilityCache(sat.shape[0], self._cache.capacity, self.skin_rad, None)
+        while True:
+            params = link_args(self.link, self._policy, vis.capacity, False, min_visible=1)
+            out = visible_pairs(sat, self._st, vis, params)
+            if out is not None:
+                break
+            vis = vis.grown()
+        self._vis_cache = vis
+        return out
 
 
 @dataclass
@@ -166,7 +281,8 @@ class Connectivity:
         k = self.forest.next_epoch
         pairs, lcc = self.forest.push(edges.a, edges.b)
         n = len(edges)
-        e = float(edges.rate_hz.sum()) if n else 0.0
+        # left-to-right in list order, as the fused batch path sums
+        e = float(rate_sum(np.ascontiguousarray(edges.rate_hz, dtype=np.float64), n))
         self.E[k] = e
         self.S[k] = e / n if n else 0.0  # M7: S_k = 0 when E_k is empty
         self.n_edges[k] = n
@@ -195,8 +311,62 @@ class Connectivity:
             need_pairs=f.need_pairs.copy(), need_lcc=f.need_lcc.copy(), timing=dict(timing or {}))
 
 
-def run_trace(scenario, progress=None, block_epochs=64):
+def orbit_elements(scenario):
+    """The :class:`~satqnet_core.kernels.OrbitElements` of a scenario's constellation."""
+    return OrbitElements(scenario.constellation, scenario.gmst0_rad, OMEGA_EARTH_RAD_S)
+
+
+def fast_orbit_matches(scenario, orbit=None, n_check=8):
+    """Whether the numba propagator reproduces ``Scenario.satellite_ecef_m`` to the bit.
+
+    Checked on the first and the last ``n_check`` epochs. The ROS orbit
+    node publishes ``Scenario.satellite_ecef_m``; the batch engine uses the
+    fused propagator only when this holds, so both front-ends always feed
+    the link model the same coordinates.
+    """
+    orbit = orbit or orbit_elements(scenario)
+    K = scenario.n_epochs
+    for k0 in sorted({0, max(0, K - n_check)}):
+        k1 = min(K, k0 + n_check)
+        fast = propagate_ecef(orbit, scenario.times_rel_s(k0, k1))
+        if not np.array_equal(fast, scenario.satellite_ecef_m(k0, k1)):
+            return False
+    return True
+
+
+class _ForestState:
+    def __init__(self, forest):
+        f = forest
+        n = max(1, f.n_stations)
+        self.fa = np.zeros(n, np.int32)
+        self.fb = np.zeros(n, np.int32)
+        self.fw = np.zeros(n, np.int64)
+        self.nf = np.zeros(1, np.int64)
+        self.na = np.zeros(n, np.int32)
+        self.nb = np.zeros(n, np.int32)
+        self.nw = np.zeros(n, np.int64)
+        self.parent = np.zeros(f.n_stations, np.int64)
+        self.size = np.zeros(f.n_stations, np.int64)
+        self.cities = np.zeros(f.n_stations, np.int64)
+        self.rec_w = np.zeros(n + 1, np.int64)
+        self.rec_p = np.zeros(n + 1, np.int64)
+        self.rec_l = np.zeros(n + 1, np.int64)
+        self.ptr = np.zeros(2 * len(f.thresholds), np.int64)
+        self.args = ForestArgs(self.fa, self.fb, self.fw, self.nf, self.na, self.nb, self.nw,
+                               np.ascontiguousarray(f.station_cities, dtype=np.int64), self.parent, self.size,
+                               self.cities, self.rec_w, self.rec_p, self.rec_l,
+                               np.ascontiguousarray(f.windows_n, dtype=np.int64), f.need_pairs, f.need_lcc, self.ptr,
+                               int(f.n_epochs))
+
+
+def run_trace(scenario, progress=None, block_epochs=64, link=None, fast_orbit=None):
     """Run the whole trace of a scenario (the batch engine).
+
+    Each block of epochs is one call of the fused kernel
+    :func:`~satqnet_core.kernels.run_block` (positions -> edges -> window
+    forest), whose results are bit-identical to the per-epoch path
+    ``LinkService.edges`` + ``Connectivity.push`` fed with
+    ``Scenario.satellite_ecef_m``.
 
     Parameters
     ----------
@@ -204,32 +374,53 @@ def run_trace(scenario, progress=None, block_epochs=64):
     progress : callable, optional
         Called with the number of epochs just finished (for progress bars).
     block_epochs : int
-        Epochs whose positions are propagated in one vectorised call.
+        Epochs per kernel call (and per block of positions when the
+        positions come from ``Scenario.satellite_ecef_m``).
+    link : LinkService, optional
+        The link service to use (its counters then tell the work done).
+    fast_orbit : bool, optional
+        Propagate inside the kernel; by default when
+        :func:`fast_orbit_matches` (otherwise the positions come from
+        ``Scenario.satellite_ecef_m``, block by block).
 
     Returns
     -------
     Trace
+        ``timing`` holds ``setup_s``, ``engine_s``, ``total_s`` and
+        ``fast_orbit`` (1.0 or 0.0).
     """
     t0 = time.perf_counter()
-    link = LinkService.from_scenario(scenario)
+    link = link or LinkService.from_scenario(scenario)
     conn = Connectivity(scenario)
+    f = conn.forest
+    orbit = orbit_elements(scenario)
+    if fast_orbit is None:
+        fast_orbit = fast_orbit_matches(scenario, orbit)
+    fs = _ForestState(f)
+    tr = TraceArgs(conn.S, conn.E, conn.n_edges, f.inst_pairs, f.inst_lcc, f.win_pairs, f.win_lcc, f.accum)
+    n_sat = scenario.n_satellites
+    link._fit(n_sat)
+    pos = np.zeros((n_sat, 3))
+    no_block = np.zeros((0, n_sat, 3))
+    orbit_t = orbit.args()
     t_setup = time.perf_counter() - t0
-    t_orbit = t_edges = t_graph = 0.0
     K = scenario.n_epochs
-    for k0 in range(0, K, block_epochs):
-        k1 = min(K, k0 + block_epochs)
-        ta = time.perf_counter()
-        pos = scenario.satellite_ecef_m(k0, k1)
-        t_orbit += time.perf_counter() - ta
-        for i in range(k1 - k0):
-            ta = time.perf_counter()
-            edges = link.edges(pos[i])
-            tb = time.perf_counter()
-            conn.push(edges)
-            t_graph += time.perf_counter() - tb
-            t_edges += tb - ta
+    step = float(scenario.step_s)
+    block = max(1, int(block_epochs))
+    for k0 in range(0, K, block):
+        k1 = min(K, k0 + block)
+        pos_block = no_block if fast_orbit else np.ascontiguousarray(scenario.satellite_ecef_m(k0, k1))
+        k = k0
+        while k < k1:
+            st, vc, lk, eb = link._tuples()
+            given = no_block if fast_orbit else pos_block[k - k0:]
+            k, status = run_block(k, k1, step, bool(fast_orbit), orbit_t, pos, given, st, vc, lk, eb, fs.args, tr)
+            if status:
+                link._grow(status)
+        f.next_epoch = k1
         if progress is not None:
             progress(k1 - k0)
-    timing = {"setup_s": t_setup, "orbit_s": t_orbit, "edges_s": t_edges, "graph_s": t_graph,
-              "total_s": time.perf_counter() - t0}
+    t_end = time.perf_counter()
+    timing = {"setup_s": t_setup, "engine_s": t_end - t0 - t_setup, "total_s": t_end - t0,
+              "fast_orbit": 1.0 if fast_orbit else 0.0}
     return conn.trace(timing)
