@@ -37,6 +37,7 @@ import numpy as np
 
 from . import config as config_mod
 from .config import load_config
+from .results import json_safe
 
 __all__ = [
     "BASELINE_LIMIT_S",
@@ -559,26 +560,11 @@ def read_results(path):
     return json.loads(p.read_text())
 
 
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
 def write_results(path, sections):
     """Merge ``sections`` into the results file (other sections are kept)."""
     p = Path(path)
     data = read_results(p)
-    data.update(_clean(sections))
+    data.update(json_safe(sections))
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_suffix(p.suffix + ".tmp")
     tmp.write_text(json.dumps(data, indent=2) + "\n")

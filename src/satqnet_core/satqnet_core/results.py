@@ -19,6 +19,7 @@ from .stats import series_summary
 from .waits import waits_summary
 
 __all__ = [
+    "json_safe",
     "summarize",
     "summary_json",
     "epochs_table",
@@ -31,14 +32,14 @@ __all__ = [
 SERIES = ("S", "E", "lcc_frac", "city_frac")
 
 
-def _clean(obj):
-    """JSON-safe copy: numpy scalars to Python, NaN/inf to None."""
+def json_safe(obj):
+    """JSON-safe copy: numpy scalars and arrays to Python, NaN/inf to None."""
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return [_clean(v) for v in obj.tolist()]
+        return [json_safe(v) for v in obj.tolist()]
     if isinstance(obj, (np.integer,)):
         return int(obj)
     if isinstance(obj, (np.floating, float)):
@@ -92,7 +93,7 @@ def summarize(trace, cfg, scenario_counts, timing=None):
     }
     if timing is not None:
         out["timing"] = dict(timing)
-    return _clean(out)
+    return json_safe(out)
 
 
 def summary_json(summary):
