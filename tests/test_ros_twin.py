@@ -129,10 +129,15 @@ def test_link_service_restart_mid_run_loses_and_repeats_nothing(processes, tmp_p
     ex.add_node(probe)
     try:
         seen_k = []
-        probe.create_subscription(PointCloud2, "/satqnet/metrics",
-                                  lambda m: seen_k.append(int(messages.from_cloud(m)["k"][0])), common.QOS_TABLE)
+        metrics_sub = probe.create_subscription(
+            PointCloud2, "/satqnet/metrics", lambda m: seen_k.append(int(messages.from_cloud(m)["k"][0])),
+            common.QOS_TABLE)
         clocks = []
-        probe.create_subscription(Clock, "/clock", clocks.append, common.QOS_CLOCK)
+        clock_sub = probe.create_subscription(Clock, "/clock", clocks.append, common.QOS_CLOCK)
+        # metrics are volatile: the probe must be matched with the connectivity
+        # node (and the controller's clock) before the first epoch goes out
+        assert spin_until(ex, lambda: metrics_sub.get_publisher_count() >= 1
+                          and clock_sub.get_publisher_count() >= 1, DEADLINE_S)
         step = probe.create_client(Trigger, "/satqnet/controller_node/step")
         pause = probe.create_client(SetBool, "/satqnet/controller_node/pause")
 
@@ -142,8 +147,16 @@ def test_link_service_restart_mid_run_loses_and_repeats_nothing(processes, tmp_p
             assert spin_until(ex, future.done, DEADLINE_S)
             return future.result()
 
+        def step_accepted():
+            # The probe can see the metrics of epoch k before the controller
+            # process does; a step asked for in between is refused as "still
+            # in flight", so ask again until the controller takes it.
+            reply = call(step, Trigger.Request())
+            assert reply.success or "still in flight" in reply.message, reply.message
+            return reply.success
+
         for k in range(10):  # paused lockstep: epochs 0..9 go through the original pipeline
-            assert call(step, Trigger.Request()).success
+            assert spin_until(ex, step_accepted, DEADLINE_S), f"step to epoch {k}"
             assert spin_until(ex, lambda k=k: k in seen_k, DEADLINE_S), f"epoch {k}"
 
         link = pr.procs["link_service_node"]
