@@ -6,6 +6,8 @@ Registered by :func:`satqnet_core.cli.build_parser`; the work is in
 
 import argparse
 
+from .cli import positive_float
+
 __all__ = ["register", "cmd_report"]
 
 
@@ -19,16 +21,6 @@ def _float_list(text):
     return values
 
 
-def _positive_float(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{value:g} is not > 0")
-    return value
-
-
 def register(subparsers, add_config_args):
     """Add the ``report`` verb to the ``satqnet`` parser."""
     p = subparsers.add_parser(
@@ -39,9 +31,9 @@ def register(subparsers, add_config_args):
     p.add_argument("--out", metavar="DIR", help="report folder (default RESULTS/report)")
     p.add_argument("--criterion", choices=("city", "lcc"), default="city",
                    help="connectivity criterion of the waits (default city)")
-    p.add_argument("--window-s", type=_positive_float, default=1.0,
+    p.add_argument("--window-s", type=positive_float, default=1.0,
                    help="memory window W of the up/down series, s (default 1)")
-    p.add_argument("--w-max-s", type=_positive_float, default=1.0,
+    p.add_argument("--w-max-s", type=positive_float, default=1.0,
                    help="latency bound W_max of the latency-conditioned strength, s (default 1)")
     p.add_argument("--budgets", type=_float_list, default=(1250, 2500, 5000), metavar="B1,B2,...",
                    help="satellite budgets of the per-threshold panels (default 1250,2500,5000)")

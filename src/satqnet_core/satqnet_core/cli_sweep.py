@@ -4,20 +4,11 @@ Registered by :func:`satqnet_core.cli.build_parser`; the work is in
 :mod:`satqnet_core.sweep`.
 """
 
-import argparse
 import sys
 
+from .cli import positive_int
+
 __all__ = ["register", "cmd_sweep"]
-
-
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is not >= 1")
-    return value
 
 
 def register(subparsers, add_config_args):
@@ -32,7 +23,7 @@ def register(subparsers, add_config_args):
                    help="sweep file, or a preset name from config/sweeps/ (paper, paper-lite)")
     add_config_args(p)
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/sweeps/<sweep name>)")
-    p.add_argument("--workers", type=_positive_int, metavar="N",
+    p.add_argument("--workers", type=positive_int, metavar="N",
                    help="worker processes (default: all cores; with --dask local, LocalCluster workers)")
     p.add_argument("--dask", metavar="tcp://HOST:PORT|local",
                    help="run on a Dask cluster: a scheduler address, or 'local' for a LocalCluster on 127.0.0.1")

@@ -9,6 +9,7 @@ import importlib
 import sys
 from pathlib import Path
 
+from .cli import positive_float
 from .errors import SatqnetError
 
 __all__ = ["register", "cmd_twin", "cmd_monitor"]
@@ -27,18 +28,6 @@ def _import_ros_package():
             except ImportError:
                 pass
         raise SatqnetError(f"this verb needs ROS 2 (rclpy) and the satqnet_ros package: {first}") from None
-
-
-def _positive_float(text):
-    import argparse
-
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
-    return v
 
 
 def cmd_twin(args):
@@ -97,9 +86,9 @@ def register(sub, add_config_args):
     p.add_argument("--processes", action="store_true", help="one OS process per node (default: all in one)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep (default, exact) or realtime (wall-clock paced, may drop epochs)")
-    p.add_argument("--real-time-factor", type=_positive_float, default=1.0, metavar="X",
+    p.add_argument("--real-time-factor", type=positive_float, default=1.0, metavar="X",
                    help="realtime mode: sim seconds per wall second (default 1)")
-    p.add_argument("--lookahead-s", type=_positive_float, default=600.0, metavar="S",
+    p.add_argument("--lookahead-s", type=positive_float, default=600.0, metavar="S",
                    help="forecast look-ahead in sim seconds (default 600)")
     p.add_argument("--no-forecast", action="store_true", help="skip waits/forecast")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -107,8 +96,8 @@ def register(sub, add_config_args):
 
     p = sub.add_parser("monitor", help="print live metrics and waits of a running twin")
     p.add_argument("--namespace", default="/satqnet", help="twin namespace (default /satqnet)")
-    p.add_argument("--interval", type=_positive_float, default=1.0, metavar="S", help="seconds between prints")
+    p.add_argument("--interval", type=positive_float, default=1.0, metavar="S", help="seconds between prints")
     p.add_argument("--criterion", choices=("city", "lcc"), default="city")
     p.add_argument("--count", type=int, metavar="N", help="exit after N prints")
-    p.add_argument("--timeout", type=_positive_float, metavar="S", help="exit after S seconds")
+    p.add_argument("--timeout", type=positive_float, metavar="S", help="exit after S seconds")
     p.set_defaults(func=cmd_monitor)

@@ -28,6 +28,7 @@ __all__ = [
     "default_config_path",
     "find_data_file",
     "load_config",
+    "read_yaml_mapping",
     "resolve_config",
     "apply_overrides",
     "config_hash",
@@ -427,6 +428,25 @@ def resolve_config(user_cfg, base_dirs=()):
     return cfg
 
 
+def read_yaml_mapping(path, key, mapping_text="a YAML mapping"):
+    """Parse a YAML file that must hold a mapping (an empty file is ``{}``).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``key`` and the path, for invalid YAML or a non-mapping.
+    """
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(key, str(path), f"valid YAML ({exc.__class__.__name__})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(key, str(path), mapping_text)
+    return data
+
+
 def load_config(path=None, overrides=()):
     """Read, override and validate a run config.
 
@@ -445,15 +465,7 @@ def load_config(path=None, overrides=()):
     path = Path(path) if path is not None else default_config_path()
     if not path.is_file():
         raise ConfigError("--config", str(path), "an existing YAML file")
-    try:
-        with open(path) as fh:
-            user = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise ConfigError("--config", str(path), f"valid YAML ({exc.__class__.__name__})") from None
-    if user is None:
-        user = {}
-    if not isinstance(user, dict):
-        raise ConfigError("--config", str(path), "a YAML mapping of sections")
+    user = read_yaml_mapping(path, "--config", "a YAML mapping of sections")
     user = apply_overrides(user, overrides)
     path = path.resolve()
     return resolve_config(user, base_dirs=(path.parent, path.parent.parent))

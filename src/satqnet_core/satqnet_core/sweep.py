@@ -79,6 +79,7 @@ from pathlib import Path
 import yaml
 
 from . import config as config_mod
+from .config import read_yaml_mapping
 from .errors import ConfigError
 
 __all__ = [
@@ -535,14 +536,7 @@ def load_sweep(path, base=None):
         path = preset  # a shipped preset by name: `satqnet sweep paper-lite`
     if not path.is_file():
         raise ConfigError("sweep file", str(path), "an existing YAML file or a preset name in config/sweeps/")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError("sweep file", str(path), f"valid YAML ({exc.__class__.__name__})") from None
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise ConfigError("sweep file", str(path), "a YAML mapping")
+    raw = read_yaml_mapping(path, "sweep file")
     for key in raw:
         if key not in SWEEP_KEYS:
             raise ConfigError(f"sweep.{key}", raw[key], f"a sweep key ({', '.join(SWEEP_KEYS)})")
@@ -626,12 +620,7 @@ def expand_sweep(spec, overrides=()):
         be evaluated on their raw values.
     """
     base = spec.base_path
-    try:
-        user0 = yaml.safe_load(base.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError("base", str(base), f"valid YAML ({exc.__class__.__name__})") from None
-    if not isinstance(user0, dict):
-        raise ConfigError("base", str(base), "a YAML mapping of sections")
+    user0 = read_yaml_mapping(base, "base", "a YAML mapping of sections")
     base_dirs = (base.parent, base.parent.parent, spec.path.parent)
     points, by_hash = [], {}
     for block in spec.blocks:
