@@ -33,10 +33,13 @@ export ROS_DOMAIN_ID ?= 42
 export NUMBA_CACHE_DIR := $(CURDIR)/.numba_cache
 export MPLBACKEND ?= Agg
 
-# Files whose change means colcon must install again. Python modules are
-# absent on purpose: the symlink install serves them from src/.
+# Files whose change means colcon must install again (for the interface
+# package: its CMakeLists.txt and .msg/.srv/.action files, whose generated
+# code lives in build/). Python modules are absent on purpose: the symlink
+# install serves them from src/.
 BUILD_INPUTS := colcon.meta $(wildcard config/*) $(shell find src \
-	\( -name package.xml -o -name setup.py -o -name setup.cfg \
+	\( -name package.xml -o -name setup.py -o -name setup.cfg -o -name CMakeLists.txt \
+	   -o -name '*.msg' -o -name '*.srv' -o -name '*.action' \
 	   -o -path '*/resource/*' -o -path '*/launch/*' -o -path '*/config/*' \) \
 	-type f 2>/dev/null)
 
@@ -86,10 +89,15 @@ $(VENV_STAMP): requirements.txt
 	$(VENV)/bin/python -m pip install -q -r requirements.txt
 	@echo "$(CURDIR)" > $@
 
+# The interface package (ament_cmake + rosidl) finds the ROS 2 wheels' CMake
+# packages and ament index under the venv root: both prefix paths name it.
 $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
 	@if [ -f $@ ] && [ "$$(cat $@)" != "$(BUILD_STAMP_LINE)" ]; then \
 	  echo "install/ was made elsewhere or from other files: building anew"; rm -rf build install log; fi
-	source $(VENV)/bin/activate && colcon build --symlink-install --base-paths src $(COLCON_ARGS)
+	source $(VENV)/bin/activate && \
+	  export AMENT_PREFIX_PATH="$(CURDIR)/$(VENV)$${AMENT_PREFIX_PATH:+:$$AMENT_PREFIX_PATH}" && \
+	  export CMAKE_PREFIX_PATH="$(CURDIR)/$(VENV)$${CMAKE_PREFIX_PATH:+:$$CMAKE_PREFIX_PATH}" && \
+	  colcon build --symlink-install --base-paths src $(COLCON_ARGS)
 	@echo "$(BUILD_STAMP_LINE)" > $@
 
 # The twin: orbit, link-service and connectivity nodes as OS processes, the

@@ -20,7 +20,9 @@ from rosutil import spin_until
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-PACKAGES = ("satqnet_core", "satqnet_ros")
+PACKAGES = ("satqnet_core", "satqnet_ros")  # ament_python
+INTERFACE_PACKAGE = "satqnet_interfaces"  # ament_cmake + rosidl
+INTERFACE_KINDS = ("msg", "srv", "action")
 # The node executables of ARCHITECTURE.md "ROS package".
 NODES = ("orbit_node", "link_service_node", "connectivity_node", "controller_node")
 # satqnet_core must run without ROS (pip install -e src/satqnet_core): no
@@ -43,7 +45,7 @@ def prefixes():
     except ImportError:
         _missing_install("ament_index_python is not importable")
     found = {}
-    for package in PACKAGES:
+    for package in PACKAGES + (INTERFACE_PACKAGE,):
         try:
             found[package] = pathlib.Path(get_package_prefix(package))
         except (PackageNotFoundError, OSError) as error:
@@ -56,16 +58,44 @@ def _console_scripts(distribution):
     return {ep.name: ep.value for ep in entry_points if ep.group == "console_scripts"}
 
 
-def test_ament_index_resolves_both_packages(prefixes):
+def test_ament_index_resolves_the_python_packages(prefixes):
     from ament_index_python.packages import get_package_share_directory
 
-    for package, prefix in prefixes.items():
+    for package in PACKAGES:
+        prefix = prefixes[package]
         share = pathlib.Path(get_package_share_directory(package))
         assert share == prefix / "share" / package
         assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / package).is_file()
         manifest = (share / "package.xml").read_text()
         assert f"<name>{package}</name>" in manifest
         assert "<build_type>ament_python</build_type>" in manifest
+
+
+def test_interface_package_is_installed_and_indexed(prefixes):
+    from ament_index_python.packages import get_package_share_directory, get_resource
+
+    prefix = prefixes[INTERFACE_PACKAGE]
+    share = pathlib.Path(get_package_share_directory(INTERFACE_PACKAGE))
+    assert share == prefix / "share" / INTERFACE_PACKAGE
+    index = prefix / "share" / "ament_index" / "resource_index"
+    assert (index / "packages" / INTERFACE_PACKAGE).is_file()
+    manifest = (share / "package.xml").read_text()
+    assert f"<name>{INTERFACE_PACKAGE}</name>" in manifest
+    assert "<build_type>ament_cmake</build_type>" in manifest
+    assert "<member_of_group>rosidl_interface_packages</member_of_group>" in manifest
+    source = REPO_ROOT / "src" / INTERFACE_PACKAGE
+    expected = {f"{kind}/{p.name}" for kind in INTERFACE_KINDS for p in (source / kind).glob(f"*.{kind}")}
+    assert expected, "no interface files in the source"
+    content, _ = get_resource("rosidl_interfaces", INTERFACE_PACKAGE)
+    indexed = {line.strip() for line in content.splitlines() if line.strip()}
+    assert expected <= indexed
+    for relative in expected:
+        # installed next to the generated .idl, as ros2 interface show expects
+        assert (share / relative).read_bytes() == (source / relative).read_bytes()
+        assert (share / relative).with_suffix(".idl").is_file()
+    # the Python bindings are importable from this install prefix
+    spec = importlib.util.find_spec(f"{INTERFACE_PACKAGE}.msg")
+    assert spec is not None and pathlib.Path(spec.origin).is_relative_to(prefix / "lib")
 
 
 def test_core_share_carries_the_repository_config(prefixes):

@@ -1,0 +1,3 @@
+# Waiting-time status of every configured series (topic `waits`).
+std_msgs/Header header    # stamp: sim time of the newest epoch; frame_id: earth_fixed
+WaitStatus[] entries      # criteria x thresholds x windows (windows that have a value only)
