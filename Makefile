@@ -24,10 +24,21 @@ ARGS ?=
 TESTS ?= tests/
 PYTEST_ARGS ?=
 
-# DDS traffic never leaves the machine; a fixed domain keeps `make run` and a
-# separately started `ros2 topic echo` on the same bus. Tests pick their own
-# ids per test (tests/conftest.py).
-export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+# DDS traffic never leaves the machine: Fast DDS gets the shipped loopback
+# profile (shared memory + UDP on 127.0.0.1 only) and the discovery range
+# SYSTEM_DEFAULT, as the nodes' main() would set them (not LOCALHOST: rmw then
+# adds a UDP transport of its own that binds 0.0.0.0 and eth0; README "DDS").
+# `make run SATQNET_DDS=multihost` opens it to other hosts (SUBNET). A fixed
+# domain keeps `make run` and a separately started `ros2 topic echo` on the
+# same bus. Tests pick their own ids per test (tests/conftest.py).
+export SATQNET_DDS ?= loopback
+ifeq ($(SATQNET_DDS),multihost)
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= SUBNET
+else
+export FASTRTPS_DEFAULT_PROFILES_FILE := $(CURDIR)/config/dds/fastdds_loopback.xml
+export ROS_AUTOMATIC_DISCOVERY_RANGE := SYSTEM_DEFAULT
+unexport ROS_LOCALHOST_ONLY
+endif
 export ROS_DOMAIN_ID ?= 42
 # numba keeps compiled kernels across processes here (gitignored).
 export NUMBA_CACHE_DIR := $(CURDIR)/.numba_cache

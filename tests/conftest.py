@@ -14,8 +14,15 @@ import pytest
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-# Set at import time, before any test module or subprocess can start DDS.
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# Set at import time, before any test module or subprocess can start DDS:
+# the shipped Fast DDS loopback profile (shared memory + UDP on 127.0.0.1
+# only) with the discovery range SYSTEM_DEFAULT, as satqnet_ros.common
+# .dds_environment sets them (LOCALHOST would make rmw_fastrtps add a UDP
+# transport of its own that binds 0.0.0.0 and the eth0 address).
+os.environ["SATQNET_DDS"] = "loopback"
+os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(REPO_ROOT / "config" / "dds" / "fastdds_loopback.xml")
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+os.environ.pop("ROS_LOCALHOST_ONLY", None)
 os.environ.pop("ROS_STATIC_PEERS", None)
 os.environ.setdefault("NUMBA_CACHE_DIR", str(REPO_ROOT / ".numba_cache"))
 os.environ.setdefault("MPLBACKEND", "Agg")

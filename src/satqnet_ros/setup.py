@@ -4,7 +4,9 @@ Built with ``colcon build`` (ament_python). Each name in ``NODES`` is a module
 ``satqnet_ros/<name>.py`` with a ``main()`` and becomes the executable
 ``lib/satqnet_ros/<name>``; adding a node is one entry here. The shared
 ``config/`` (run configs and ``twin.yaml``) is installed by satqnet_core into
-``share/satqnet_core/config``, where the launch file finds it.
+``share/satqnet_core/config``, where the launch file finds it; the Fast DDS
+profiles of ``config/dds/`` land in ``share/satqnet_ros/dds``, where
+``satqnet_ros.common.loopback_profile_path`` finds them in an install.
 """
 
 import glob
@@ -41,6 +43,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
         ("share/" + PACKAGE + "/launch", _package_files("launch/*.launch.py")),
+        ("share/" + PACKAGE + "/dds", _package_files(os.path.join("..", "..", "config", "dds", "*.xml"))),
     ],
     # rclpy, the message packages and satqnet_core are ROS dependencies
     # (package.xml exec_depend), provided by the ROS install and the colcon

@@ -5,17 +5,25 @@
 All four nodes read one params file (default: config/twin.yaml as installed
 with satqnet_core); the launch ends when the controller exits (it does once
 the run directory is written, unless shutdown_when_done is false).
+
+DDS stays on loopback: the launch sets the environment of
+``satqnet_ros.common.dds_environment`` for every node (the shipped Fast DDS
+loopback profile, discovery range SYSTEM_DEFAULT); ``SATQNET_DDS=multihost``
+in the calling shell opens it to other hosts (README "DDS").
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.actions import (DeclareLaunchArgument, EmitEvent, RegisterEventHandler, SetEnvironmentVariable,
+                            UnsetEnvironmentVariable)
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from satqnet_ros.common import dds_environment
 
 PACKAGE = "satqnet_ros"
 NODE_EXECUTABLES = ("orbit_node", "link_service_node", "connectivity_node", "controller_node")
@@ -29,7 +37,10 @@ def generate_launch_description():
                   output="screen", emulate_tty=True)
              for name in NODE_EXECUTABLES]
     controller = nodes[-1]
+    dds = [SetEnvironmentVariable(key, value) if value is not None else UnsetEnvironmentVariable(key)
+           for key, value in dds_environment(os.environ).items()]
     return LaunchDescription([
+        *dds,
         DeclareLaunchArgument("params_file", default_value=PARAMS_FILE,
                               description="ROS params file of the four nodes"),
         DeclareLaunchArgument("namespace", default_value="satqnet", description="namespace of every topic"),

@@ -16,9 +16,17 @@ All of them are read once at startup and resolved by
 :func:`satqnet_core.config.load_config`, so the ROS front-end and the batch
 CLI share one schema and one validator; a change at runtime is refused with
 the reason (restart the node, then ``~/reset`` the run).
+
+DDS stays on loopback unless asked otherwise (:func:`apply_dds_environment`,
+called by every node's ``main()`` before ``rclpy.init``, by ``satqnet twin``
+and by the launch file): ``SATQNET_DDS=loopback`` (the default) points Fast
+DDS at the shipped profile ``config/dds/fastdds_loopback.xml`` (shared memory
+plus UDP on 127.0.0.1 only) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT``;
+``SATQNET_DDS=multihost`` leaves discovery to the network (SUBNET).
 """
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -53,6 +61,11 @@ __all__ = [
     "WARN",
     "ERROR",
     "run_node",
+    "DDS_MODES",
+    "DDS_PROFILE_NAME",
+    "loopback_profile_path",
+    "dds_environment",
+    "apply_dds_environment",
 ]
 
 NAMESPACE = "satqnet"
@@ -230,12 +243,106 @@ def make_executor(kind, context=None):
     return SingleThreadedExecutor(context=context)
 
 
+DDS_MODES = ("loopback", "multihost")
+DDS_PROFILE_NAME = "fastdds_loopback.xml"
+_PROFILE_VAR = "FASTRTPS_DEFAULT_PROFILES_FILE"
+_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def loopback_profile_path():
+    """The shipped Fast DDS loopback profile: the source checkout's, else the installed one.
+
+    Source checkout: ``config/dds/`` at the repository root (found through
+    this file's real path, which a colcon ``--symlink-install`` keeps);
+    install: ``share/satqnet_ros/dds/`` (setup.py data_files).
+    """
+    for parent in Path(__file__).resolve().parents:
+        cand = parent / "config" / "dds" / DDS_PROFILE_NAME
+        if cand.is_file():
+            return cand
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        cand = Path(get_package_share_directory("satqnet_ros")) / "dds" / DDS_PROFILE_NAME
+        if cand.is_file():
+            return cand
+    except (ImportError, PackageNotFoundError):
+        pass
+    raise ConfigError(_PROFILE_VAR, None, f"a Fast DDS profile: the shipped {DDS_PROFILE_NAME} is not installed"
+                      " (rebuild), or set the variable to a profile of yours, or SATQNET_DDS=multihost")
+
+
+def dds_environment(env=None):
+    """The DDS environment changes satqnet makes, ``{name: value, or None to unset}``.
+
+    ``SATQNET_DDS`` (default ``loopback``) picks the mode:
+
+    - ``loopback``: unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` names a profile
+      of the user's (which then rules alone), it is set to the shipped
+      loopback profile, ``ROS_AUTOMATIC_DISCOVERY_RANGE`` to ``SYSTEM_DEFAULT``
+      and ``ROS_LOCALHOST_ONLY`` unset. ``LOCALHOST`` must not stay: for it
+      rmw_fastrtps (Jazzy) appends its own shared-memory and UDPv4 transports
+      to the profile's, and that UDPv4 transport, with no interface
+      allow-list, binds a 0.0.0.0 and an <interface address> ephemeral UDP
+      socket per participant. The profile itself does what LOCALHOST means
+      (no multicast, unicast discovery of 127.0.0.1 peers).
+    - ``multihost``: the shipped profile is dropped if set; the discovery
+      range defaults to ``SUBNET`` (``LOCALHOST`` or unset become SUBNET).
+      Authenticate across hosts with SROS2 (README).
+
+    Parameters
+    ----------
+    env : mapping, optional
+        The environment to read (default ``os.environ``).
+
+    Raises
+    ------
+    ConfigError
+        ``SATQNET_DDS`` is not one of :data:`DDS_MODES`, or the shipped
+        profile is needed and missing.
+    """
+    env = os.environ if env is None else env
+    mode = env.get("SATQNET_DDS", "").strip().lower() or "loopback"
+    if mode not in DDS_MODES:
+        raise ConfigError("SATQNET_DDS", env.get("SATQNET_DDS"), " | ".join(DDS_MODES))
+    profile = env.get(_PROFILE_VAR, "")
+    if mode == "multihost":
+        changes = {}
+        if profile and Path(profile).name == DDS_PROFILE_NAME:
+            changes[_PROFILE_VAR] = None
+        if env.get(_RANGE_VAR, "") in ("", "LOCALHOST") or _PROFILE_VAR in changes:
+            changes[_RANGE_VAR] = "SUBNET"
+        return changes
+    if profile and Path(profile).name != DDS_PROFILE_NAME:
+        return {}  # the user's own profile
+    if not (profile and Path(profile).is_file()):
+        profile = str(loopback_profile_path())
+    return {_PROFILE_VAR: profile, _RANGE_VAR: "SYSTEM_DEFAULT", "ROS_LOCALHOST_ONLY": None}
+
+
+def apply_dds_environment(env=None):
+    """Apply :func:`dds_environment` to ``env`` (default ``os.environ``) in place; return ``env``.
+
+    Call it before ``rclpy.init``: rcl reads the discovery range there and
+    Fast DDS reads the profile when the first node creates the participant.
+    """
+    env = os.environ if env is None else env
+    for key, value in dds_environment(env).items():
+        if value is None:
+            env.pop(key, None)
+        else:
+            env[key] = value
+    return env
+
+
 def run_node(factory, args=None, name="satqnet_node"):
     """``main()`` body of a node executable.
 
-    Initialises rclpy on the process arguments, builds the node, spins it
-    until shutdown or until the node's ``done`` future completes, and maps
-    a bad config to one error line and exit status 2.
+    Applies the DDS environment (:func:`apply_dds_environment`: the shipped
+    loopback profile unless ``SATQNET_DDS=multihost`` or a profile of the
+    user's), initialises rclpy on the process arguments, builds the node,
+    spins it until shutdown or until the node's ``done`` future completes,
+    and maps a bad config to one error line and exit status 2.
 
     Parameters
     ----------
@@ -249,6 +356,11 @@ def run_node(factory, args=None, name="satqnet_node"):
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    try:
+        apply_dds_environment()
+    except SatqnetError as exc:
+        rclpy.logging.get_logger(name).error(str(exc))
+        return 2
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     rc = 0

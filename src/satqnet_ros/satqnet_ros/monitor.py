@@ -151,6 +151,7 @@ def run_monitor(namespace="/satqnet", interval_s=1.0, count=None, timeout_s=None
         raise ValueError(f"criterion {criterion!r}: city | lcc")
     own = context is None
     if own:
+        common.apply_dds_environment()
         context = rclpy.Context()
         rclpy.init(args=["satqnet_monitor"], context=context)
     node = MonitorNode(context=context, namespace=namespace)
@@ -172,6 +173,7 @@ def main(args=None):
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    common.apply_dds_environment()
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     try:

@@ -8,9 +8,10 @@ link-service and connectivity nodes run as child processes
 controller runs in this process, so the progress bar and the summary come
 from it directly; every node is then its own OS process.
 
-DDS discovery stays on this machine unless the caller chose otherwise
-(``ROS_AUTOMATIC_DISCOVERY_RANGE`` defaults to LOCALHOST here); the domain is
-``ROS_DOMAIN_ID`` as set by the caller.
+DDS stays on loopback unless the caller chose otherwise: this process and
+its children get the environment of :func:`satqnet_ros.common.dds_environment`
+(the shipped Fast DDS loopback profile; ``SATQNET_DDS=multihost`` for other
+hosts); the domain is ``ROS_DOMAIN_ID`` as set by the caller.
 """
 
 import os
@@ -79,7 +80,7 @@ class _NoAliasDumper(yaml.SafeDumper):
 
 
 def child_env(env=None):
-    """Environment of a node process: packages importable, discovery on localhost."""
+    """Environment of a node process: packages importable, DDS on loopback (``common.dds_environment``)."""
     env = dict(os.environ if env is None else env)
     import satqnet_core
 
@@ -88,8 +89,9 @@ def child_env(env=None):
     roots = [str(Path(m.__file__).resolve().parents[1]) for m in (satqnet_ros, satqnet_core)]
     old = env.get("PYTHONPATH")
     env["PYTHONPATH"] = os.pathsep.join(roots + ([old] if old else []))
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return env
+    from .common import apply_dds_environment
+
+    return apply_dds_environment(env)
 
 
 def node_command(name, params_file, python=None):
@@ -145,7 +147,9 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
     -------
     TwinResult
     """
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from .common import apply_dds_environment
+
+    apply_dds_environment()  # before rclpy.init: rcl reads the discovery range there
     import rclpy
     from rclpy.parameter import Parameter
     from tqdm import tqdm
