@@ -161,7 +161,9 @@ def test_string_round_trip_on_loopback(rclpy_context, ros_domain_id):
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
 
-    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    # the shipped profile confines discovery and data to 127.0.0.1 (README "DDS: loopback by default")
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+    assert pathlib.Path(os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]).name == "fastdds_loopback.xml"
     assert rclpy_context.get_domain_id() == ros_domain_id
     node = rclpy.create_node("packaging_smoke", context=rclpy_context)
     executor = SingleThreadedExecutor(context=rclpy_context)
