@@ -78,9 +78,9 @@ from pathlib import Path
 
 import yaml
 
-from . import config as config_mod
-from .config import read_yaml_mapping
-from .errors import ConfigError
+from .. import config as config_mod
+from ..config import read_yaml_mapping
+from ..errors import ConfigError
 
 __all__ = [
     "SweepBlock",
@@ -702,9 +702,9 @@ def run_config(cfg):
         ``summary`` (:func:`~satqnet_core.results.summarize`, NaN/inf as
         None) and ``timing`` (wall-clock seconds per stage).
     """
-    from .engine import run_trace
-    from .results import summarize
-    from .scenario import Scenario
+    from ..engine import run_trace
+    from ..results import summarize
+    from ..scenario import Scenario
 
     t0 = time.perf_counter()
     scenario = Scenario.from_config(cfg)

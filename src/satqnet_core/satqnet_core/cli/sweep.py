@@ -6,7 +6,7 @@ Registered by :func:`satqnet_core.cli.build_parser`; the work is in
 
 import sys
 
-from .cli import positive_int
+from . import positive_int
 
 __all__ = ["register", "cmd_sweep"]
 
@@ -40,7 +40,7 @@ def cmd_sweep(args):
     """Expand, validate and run a sweep; exit 1 when a configuration failed."""
     from pathlib import Path
 
-    from .sweep import ResultStore, default_out_dir, expand_sweep, load_sweep, run_sweep
+    from ..sweep import ResultStore, default_out_dir, expand_sweep, load_sweep, run_sweep
 
     spec = load_sweep(args.sweep_file, base=args.config)
     points = expand_sweep(spec, args.overrides)

@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .config import DEFAULTS, find_data_file
-from .ground import build_stations, lattice_points
-from .plots import plot_station_map
-from .sweep import read_results
-from .traffic import load_cities, map_cities_to_stations
+from ..config import DEFAULTS, find_data_file
+from ..ground import build_stations, lattice_points
+from ..plots import plot_station_map
+from ..sweep import read_results
+from ..traffic import load_cities, map_cities_to_stations
 
 __all__ = [
     "ReportOptions",

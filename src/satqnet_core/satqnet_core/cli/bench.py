@@ -8,7 +8,7 @@ the pass/fail table. Another benchmark joins by adding an entry.
 
 import time
 
-from . import bench
+from .. import bench
 
 __all__ = ["TARGETS", "register", "cmd_bench"]
 
@@ -131,7 +131,7 @@ TARGETS = {
 
 def cmd_bench(args):
     """Run the selected benchmarks, print the targets, write results.json (and the plot)."""
-    from .config import load_config
+    from ..config import load_config
 
     cfg = load_config(args.config, args.overrides)
     names = list(TARGETS) if args.target == "all" else [args.target]

@@ -9,8 +9,8 @@ import importlib
 import sys
 from pathlib import Path
 
-from .cli import positive_float
-from .errors import SatqnetError
+from satqnet_core.cli import positive_float
+from satqnet_core.errors import SatqnetError
 
 __all__ = ["register", "cmd_twin", "cmd_monitor"]
 
@@ -32,10 +32,10 @@ def _import_ros_package():
 
 def cmd_twin(args):
     """Run the ROS 2 twin to the horizon; print the summary table and the run directory."""
-    from .cli import describe_scenario
-    from .config import load_config
-    from .results import default_run_dir, format_summary_table
-    from .scenario import Scenario
+    from satqnet_core.cli import describe_scenario
+    from satqnet_core.config import load_config
+    from satqnet_core.results import default_run_dir, format_summary_table
+    from satqnet_core.scenario import Scenario
 
     cfg = load_config(args.config, args.overrides)  # bad input fails here, before any node starts
     print(describe_scenario(Scenario.from_config(cfg)))

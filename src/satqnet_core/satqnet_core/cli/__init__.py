@@ -11,8 +11,8 @@ import sys
 import time
 from pathlib import Path
 
-from . import __version__
-from .errors import SatqnetError
+from .. import __version__
+from ..errors import SatqnetError
 
 __all__ = ["main", "build_parser", "positive_float", "positive_int"]
 
@@ -46,14 +46,14 @@ def _add_config_args(p):
 
 
 def _load(args):
-    from .config import load_config
+    from ..config import load_config
 
     return load_config(args.config, args.overrides)
 
 
 def cmd_grid(args):
     """Write the ground-station lattice as CSV."""
-    from .scenario import build_ground
+    from ..scenario import build_ground
 
     cfg = _load(args)
     stations = build_ground(cfg)
@@ -115,10 +115,10 @@ class _Progress:
 
 def cmd_run(args):
     """Run one simulation and write its run directory."""
-    from .engine import run_trace
-    from .plots import write_run_plots
-    from .results import RunDir, default_run_dir, format_summary_table, summarize, write_epochs_parquet
-    from .scenario import Scenario
+    from ..engine import run_trace
+    from ..plots import write_run_plots
+    from ..results import RunDir, default_run_dir, format_summary_table, summarize, write_epochs_parquet
+    from ..scenario import Scenario
 
     cfg = _load(args)
     t0 = time.perf_counter()
@@ -180,7 +180,7 @@ def build_parser():
 
     for mod in ("sweep", "report", "twin", "monitor", "bench"):
         try:
-            m = __import__(f"satqnet_core.cli_{mod}", fromlist=["register"])
+            m = __import__(f"satqnet_core.cli.{mod}", fromlist=["register"])
         except ImportError:
             continue
         m.register(sub, _add_config_args)

@@ -6,7 +6,7 @@ Registered by :func:`satqnet_core.cli.build_parser`; the work is in
 
 import argparse
 
-from .cli import positive_float
+from . import positive_float
 
 __all__ = ["register", "cmd_report"]
 
@@ -53,7 +53,7 @@ def cmd_report(args):
     """Write the report of a sweep's results."""
     from pathlib import Path
 
-    from .report import ReportOptions, write_report
+    from ..report import ReportOptions, write_report
 
     opts = ReportOptions(criterion=args.criterion, window_s=args.window_s, w_max_s=args.w_max_s,
                          budgets=tuple(args.budgets), terminal_budgets=tuple(args.terminal_budgets),

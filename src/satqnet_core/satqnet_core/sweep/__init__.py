@@ -1,0 +1,2 @@
+from .spec import *  # noqa: F401,F403
+from .spec import __all__  # noqa: F401
