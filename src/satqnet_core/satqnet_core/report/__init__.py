@@ -1,2 +1,54 @@
-from .sections import *  # noqa: F401,F403
-from .sections import __all__  # noqa: F401
+"""Sweep reports: budget envelopes, latency-conditioned strength, figures (MODEL.md section 10).
+
+:func:`write_report` reads a sweep's Parquet dataset
+(:func:`satqnet_core.sweep.read_results`) and writes, under one folder,
+``report.md`` and ``report.html`` embedding PNG figures (``figures/``) whose
+numbers are also written as CSV (``data/``). The sections follow the
+paper's results: ground geometry, constellation structure, service policy,
+secondary parameters, the lattice, and autocorrelation tables.
+
+Envelope maths (MODEL.md section 10), on one row per configuration for a
+fixed (criterion, threshold, window):
+
+- *budget envelope*: for a budget B, the minimum mean forward wait over the
+  configurations with budget <= B (budget = N_sat, or N_sat * T);
+- *latency-conditioned strength*: the time-averaged S of the configurations
+  whose mean forward wait is <= W_max, best value over those with budget <= B.
+
+A configuration whose forward wait is undefined (never up:
+``forward_wait.mean_s`` is null, censored fraction 1) counts as an infinite
+wait: it is never the envelope's minimum unless nothing else is within the
+budget, and it never meets a latency bound. An envelope over no
+configuration at all is NaN (no data), which the figures show as a gap and
+the CSV as an empty cell; an infinite envelope (configurations exist but
+none connects) is drawn as a triangle at the top of the panel.
+"""
+
+from .document import ReportOptions, write_report
+from .envelopes import (
+    STRENGTH_COL,
+    WAIT_COL,
+    alpha_family,
+    autocorrelation_tables,
+    budget_envelope,
+    effective_wait_s,
+    latency_conditioned_strength,
+    select_waits,
+    service_family,
+    shell_family,
+)
+
+__all__ = [
+    "ReportOptions",
+    "WAIT_COL",
+    "STRENGTH_COL",
+    "effective_wait_s",
+    "budget_envelope",
+    "latency_conditioned_strength",
+    "select_waits",
+    "alpha_family",
+    "shell_family",
+    "service_family",
+    "autocorrelation_tables",
+    "write_report",
+]

@@ -1,0 +1,306 @@
+"""Envelope maths over a sweep's tables: pure pandas/numpy, no drawing (MODEL.md section 10).
+
+One row per configuration for a fixed (criterion, threshold, window): the
+budget envelope, the latency-conditioned strength, the paper's families
+(lattice exponent, shell structure, service policy) and the
+autocorrelation tables. A configuration that never connects has an
+infinite wait (:func:`effective_wait_s`).
+"""
+
+import math
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "WAIT_COL",
+    "STRENGTH_COL",
+    "ALPHA_FAMILIES",
+    "SHELL_FAMILIES",
+    "SERVICE_FAMILIES",
+    "effective_wait_s",
+    "budget_envelope",
+    "latency_conditioned_strength",
+    "select_waits",
+    "alpha_family",
+    "shell_family",
+    "service_family",
+    "autocorrelation_tables",
+]
+
+WAIT_COL = "forward_wait.mean_s"
+STRENGTH_COL = "series.S.mean"
+ALPHA_FAMILIES = ("longitudinal (alpha = -1)", "uniform (alpha = 0)", "anisotropic (alpha > 0)")
+SHELL_FAMILIES = ("ADS (f_polar > 0)", "SS (f_polar = 0)")
+SERVICE_FAMILIES = ("BPC (T = 2)", "MPC (T = 3..7)")
+
+
+def effective_wait_s(df):
+    """Mean forward wait per row, s, with "never up" (null) as +inf.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Rows of the waits table (column ``forward_wait.mean_s``).
+
+    Returns
+    -------
+    numpy.ndarray of float64
+    """
+    w = np.asarray(df[WAIT_COL], dtype=np.float64)
+    return np.where(np.isnan(w), np.inf, w)
+
+
+def _budget_rows(df, budget_col):
+    return pd.DataFrame({
+        "budget": np.asarray(df[budget_col], dtype=np.float64),
+        "wait_s": effective_wait_s(df),
+        "strength": np.asarray(df[STRENGTH_COL], dtype=np.float64) if STRENGTH_COL in df else np.nan,
+        "config_hash": np.asarray(df["config_hash"]),
+    })
+
+
+def _budgets(df, budget_col, budgets):
+    if budgets is None:
+        return sorted(set(np.asarray(df[budget_col], dtype=np.float64).tolist()))
+    return [float(b) for b in budgets]
+
+
+def budget_envelope(df, budget_col="n_satellites", budgets=None):
+    """Minimum mean forward wait over configurations within each budget (MODEL.md s10).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        One row per configuration for one (criterion, threshold, window):
+        columns ``config_hash``, ``forward_wait.mean_s`` and ``budget_col``.
+    budget_col : str
+        ``n_satellites`` (N_sat) or ``n_terminals`` (N_sat * T).
+    budgets : sequence of float, optional
+        Budgets B; default every distinct budget in ``df``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``budget``, ``wait_s`` (min over budget <= B; +inf when every such
+        configuration never connects; NaN when there is none),
+        ``n_configs`` (configurations within B) and ``config_hash`` of the
+        minimiser (ties: smaller budget, then hash).
+
+    Notes
+    -----
+    O(n_budgets * n_rows).
+    """
+    rows = _budget_rows(df, budget_col).sort_values(["wait_s", "budget", "config_hash"], kind="mergesort")
+    out = []
+    for b in _budgets(df, budget_col, budgets):
+        sub = rows[rows["budget"] <= b]
+        if sub.empty:
+            out.append({"budget": b, "wait_s": math.nan, "n_configs": 0, "config_hash": None})
+            continue
+        best = sub.iloc[0]
+        out.append({"budget": b, "wait_s": float(best["wait_s"]), "n_configs": int(len(sub)),
+                    "config_hash": best["config_hash"]})
+    return pd.DataFrame(out, columns=["budget", "wait_s", "n_configs", "config_hash"])
+
+
+def latency_conditioned_strength(df, budget_col="n_satellites", budgets=None, w_max_s=1.0):
+    """Best time-averaged S among configurations meeting a latency bound, per budget (MODEL.md s10).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        One row per configuration for one (criterion, threshold, window):
+        ``config_hash``, ``forward_wait.mean_s``, ``series.S.mean``,
+        ``budget_col``.
+    budget_col : str
+        ``n_satellites`` or ``n_terminals``.
+    budgets : sequence of float, optional
+        Budgets B; default every distinct budget in ``df``.
+    w_max_s : float
+        Latency bound W_max, s: a configuration qualifies when its mean
+        forward wait is <= W_max (never-up configurations never do).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``budget``, ``strength`` (max S, ebit/s, over qualifying
+        configurations with budget <= B; NaN when none qualifies),
+        ``n_configs``, ``n_feasible`` and ``config_hash`` of the maximiser.
+    """
+    rows = _budget_rows(df, budget_col)
+    rows = rows.sort_values(["strength", "budget", "config_hash"], ascending=[False, True, True], kind="mergesort")
+    out = []
+    for b in _budgets(df, budget_col, budgets):
+        sub = rows[rows["budget"] <= b]
+        feas = sub[(sub["wait_s"] <= w_max_s) & np.isfinite(sub["strength"])]
+        if feas.empty:
+            out.append({"budget": b, "strength": math.nan, "n_configs": int(len(sub)), "n_feasible": 0,
+                        "config_hash": None})
+            continue
+        best = feas.iloc[0]
+        out.append({"budget": b, "strength": float(best["strength"]), "n_configs": int(len(sub)),
+                    "n_feasible": int(len(feas)), "config_hash": best["config_hash"]})
+    return pd.DataFrame(out, columns=["budget", "strength", "n_configs", "n_feasible", "config_hash"])
+
+
+def select_waits(waits, criterion="city", window_s=1.0, threshold=None):
+    """Rows of the waits table for one criterion and window (and threshold)."""
+    if waits.empty:
+        return waits
+    m = (waits["criterion"] == criterion) & np.isclose(waits["window_s"].astype(float), window_s)
+    if threshold is not None:
+        m &= np.isclose(waits["threshold"].astype(float), threshold)
+    return waits[m]
+
+
+def alpha_family(alpha):
+    """Paper family of a lattice exponent: -1, 0 or > 0 (others: None)."""
+    if np.isclose(alpha, -1.0):
+        return ALPHA_FAMILIES[0]
+    if np.isclose(alpha, 0.0):
+        return ALPHA_FAMILIES[1]
+    if alpha > 0:
+        return ALPHA_FAMILIES[2]
+    return None
+
+
+def shell_family(polar_fraction):
+    """ADS (polar planes present) or SS (single 53-degree shell)."""
+    if polar_fraction is None or (isinstance(polar_fraction, float) and math.isnan(polar_fraction)):
+        return None
+    return SHELL_FAMILIES[0] if polar_fraction > 0 else SHELL_FAMILIES[1]
+
+
+def service_family(policy, terminals):
+    """BPC with T = 2, or the MPC envelope over T = 3..7 (others: None)."""
+    if policy == "bpc" and int(terminals) == 2:
+        return SERVICE_FAMILIES[0]
+    if policy == "mpc" and 3 <= int(terminals) <= 7:
+        return SERVICE_FAMILIES[1]
+    return None
+
+
+def _with_family(df, name, fn, *cols):
+    if df.empty or any(c not in df for c in cols):
+        out = df.iloc[0:0].copy()
+        out[name] = []
+        return out
+    out = df.copy()
+    out[name] = [fn(*vals) for vals in zip(*(out[c] for c in cols))]
+    return out[out[name].notna()]
+
+
+def _envelope_long(df, group_cols, budget_col, budgets, kind, w_max_s):
+    """Envelope per group of ``group_cols`` (one row per group x budget)."""
+    parts = []
+    if df.empty:
+        return pd.DataFrame()
+    for key, sub in df.groupby(group_cols, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        if kind == "wait":
+            env = budget_envelope(sub, budget_col, budgets)
+        else:
+            env = latency_conditioned_strength(sub, budget_col, budgets, w_max_s)
+        for c, v in zip(group_cols, key):
+            env.insert(0, c, v)
+        parts.append(env)
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+
+
+def _best_per(df, group_cols, kind, w_max_s):
+    """Best value per group (min wait, or best latency-conditioned S) with no budget."""
+    rows = []
+    for key, sub in df.groupby(group_cols, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        w = effective_wait_s(sub)
+        rec = dict(zip(group_cols, key))
+        rec["n_configs"] = int(len(sub))
+        if kind == "wait":
+            i = int(np.argmin(w))
+            rec.update({"wait_s": float(w[i]), "config_hash": sub["config_hash"].iloc[i]})
+        else:
+            s = np.asarray(sub[STRENGTH_COL], dtype=np.float64)
+            ok = (w <= w_max_s) & np.isfinite(s)
+            if ok.any():
+                i = int(np.flatnonzero(ok)[np.argmax(s[ok])])
+                rec.update({"strength": float(s[i]), "n_feasible": int(ok.sum()),
+                            "config_hash": sub["config_hash"].iloc[i]})
+            else:
+                rec.update({"strength": math.nan, "n_feasible": 0, "config_hash": None})
+        rows.append(rec)
+    return pd.DataFrame(rows)
+
+
+def _thresholds_present(df, wanted):
+    have = np.asarray(sorted(set(df["threshold"].astype(float))), dtype=float) if not df.empty else np.array([])
+    return [t for t in wanted if have.size and np.isclose(have, t).any()]
+
+
+def _eq(df, col, value):
+    if col not in df:
+        return np.zeros(len(df), dtype=bool)
+    v = df[col]
+    if isinstance(value, str):
+        return np.array(v == value, dtype=bool)
+    return np.isclose(np.asarray(v, dtype=float), value)
+
+
+def autocorrelation_tables(waits, series, criterion="city", window_s=1.0):
+    """The paper's autocorrelation tables over every configuration (MODEL.md s9).
+
+    Parameters
+    ----------
+    waits, series : pandas.DataFrame
+        The sweep's tables (:func:`satqnet_core.sweep.read_results`).
+    criterion : str
+    window_s : float
+
+    Returns
+    -------
+    by_threshold : pandas.DataFrame
+        Per threshold: configurations, ``tau_int`` of the down-run durations
+        (events) mean and std over configurations with >= 2 runs, N_eff
+        min/max (configurations with < 2 down runs count as N_eff = 0), and
+        the medians over configurations of the p10/p50/p90 down-run
+        durations (s, configurations with >= 1 run).
+    timeseries : pandas.DataFrame
+        For S and the LCC fraction: tau_int in seconds (tau in epochs times
+        the step) mean and std, N_eff min/max, over configurations.
+    """
+    rows = []
+    sel = select_waits(waits, criterion, window_s)
+    if not sel.empty:
+        for th, sub in sel.groupby("threshold", sort=True):
+            tau = np.asarray(sub["down_runs.tau_int"], dtype=float)
+            neff = np.nan_to_num(np.asarray(sub["down_runs.n_eff"], dtype=float), nan=0.0)
+            has = np.asarray(sub["down_runs.count"], dtype=float) >= 1
+            rows.append({
+                "threshold": float(th),
+                "configs": int(len(sub)),
+                "tau_int_mean_events": float(np.nanmean(tau)) if np.isfinite(tau).any() else math.nan,
+                "tau_int_std_events": float(np.nanstd(tau)) if np.isfinite(tau).any() else math.nan,
+                "n_eff_min": float(neff.min()),
+                "n_eff_max": float(neff.max()),
+                "p10_s": float(np.nanmedian(sub["down_runs.p10_s"][has])) if has.any() else math.nan,
+                "p50_s": float(np.nanmedian(sub["down_runs.p50_s"][has])) if has.any() else math.nan,
+                "p90_s": float(np.nanmedian(sub["down_runs.p90_s"][has])) if has.any() else math.nan,
+            })
+    by_th = pd.DataFrame(rows, columns=["threshold", "configs", "tau_int_mean_events", "tau_int_std_events",
+                                        "n_eff_min", "n_eff_max", "p10_s", "p50_s", "p90_s"])
+    ts = []
+    for label, col in (("average active-link strength S", "series.S"),
+                       ("largest connected component fraction", "series.lcc_frac")):
+        if series.empty or f"{col}.tau_int" not in series:
+            continue
+        tau_s = np.asarray(series[f"{col}.tau_int"], dtype=float) * np.asarray(series["step_s"], dtype=float)
+        neff = np.asarray(series[f"{col}.n_eff"], dtype=float)
+        fin = np.isfinite(tau_s)
+        ts.append({"metric": label, "configs": int(fin.sum()),
+                   "tau_int_mean_s": float(tau_s[fin].mean()) if fin.any() else math.nan,
+                   "tau_int_std_s": float(tau_s[fin].std()) if fin.any() else math.nan,
+                   "n_eff_min": float(np.nanmin(neff)) if np.isfinite(neff).any() else math.nan,
+                   "n_eff_max": float(np.nanmax(neff)) if np.isfinite(neff).any() else math.nan})
+    timeseries = pd.DataFrame(ts, columns=["metric", "configs", "tau_int_mean_s", "tau_int_std_s",
+                                           "n_eff_min", "n_eff_max"])
+    return by_th, timeseries
