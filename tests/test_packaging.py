@@ -8,7 +8,6 @@ install space into a failure.
 
 import ast
 import importlib.metadata
-import importlib.util
 import os
 import pathlib
 import shutil
@@ -95,12 +94,27 @@ def test_satqnet_command_is_on_path(prefixes):
     assert pathlib.Path(found) == prefixes["satqnet_core"] / "bin" / "satqnet"
 
 
-def test_satqnet_help_runs(prefixes):
-    if importlib.util.find_spec("satqnet_core.cli") is None:
-        pytest.skip("satqnet_core/cli.py is not written yet")
+# Every verb of the README's command table.
+VERBS = ("grid", "run", "sweep", "report", "twin", "monitor", "bench")
+
+
+def test_satqnet_help_lists_every_verb(prefixes):
     done = subprocess.run(["satqnet", "--help"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
-    assert "run" in done.stdout
+    listed = {line.split()[0] for line in done.stdout.splitlines() if line.startswith("    ") and line.split()}
+    assert set(VERBS) <= listed
+    assert "(needs satqnet_ros)" not in done.stdout  # the install provides the ROS verbs
+
+
+def test_ros_verbs_are_entry_points_of_the_install(prefixes):
+    """colcon's symlink install leaves an egg-info on the path that importlib.metadata reads."""
+    entry_points = importlib.metadata.distribution("satqnet_ros").entry_points
+    verbs = {ep.name: ep.value for ep in entry_points if ep.group == "satqnet.verbs"}
+    assert verbs == {"twin": "satqnet_ros.verbs:register_twin", "monitor": "satqnet_ros.verbs:register_monitor"}
+    found = {ep.name: ep for ep in importlib.metadata.entry_points(group="satqnet.verbs")}
+    assert set(found) == set(verbs)
+    for ep in found.values():
+        assert callable(ep.load())
 
 
 def _imported_roots(path):

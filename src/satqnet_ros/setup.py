@@ -2,7 +2,9 @@
 
 Built with ``colcon build`` (ament_python). Each name in ``NODES`` is a module
 ``satqnet_ros/<name>.py`` with a ``main()`` and becomes the executable
-``lib/satqnet_ros/<name>``; adding a node is one entry here. The shared
+``lib/satqnet_ros/<name>``; adding a node is one entry here. ``VERBS`` are the
+``satqnet`` verbs of ``satqnet_ros/verbs.py`` (``register_<verb>``), declared
+in the ``satqnet.verbs`` entry-point group that ``satqnet_core.cli`` reads. The shared
 ``config/`` (run configs and ``twin.yaml``) is installed by satqnet_core into
 ``share/satqnet_core/config``, where the launch file finds it.
 """
@@ -21,6 +23,7 @@ NODES = [
     "controller_node",
     "monitor",
 ]
+VERBS = ["twin", "monitor"]
 
 
 def _package_files(pattern):
@@ -48,6 +51,9 @@ setup(
     install_requires=["setuptools"],
     entry_points={
         "console_scripts": [f"{name} = {PACKAGE}.{name}:main" for name in NODES],
+        # Verbs of the `satqnet` command (satqnet_core.cli.plugins), as ros2cli's
+        # `ros2cli.command` group; module:register adds the verb's parser.
+        "satqnet.verbs": [f"{verb} = {PACKAGE}.verbs:register_{verb}" for verb in VERBS],
     },
     zip_safe=False,
 )

@@ -1,45 +1,41 @@
-"""``satqnet twin`` and ``satqnet monitor``: the ROS 2 front-end verbs.
+"""``satqnet twin`` and ``satqnet monitor``: the verbs satqnet_ros adds to the ``satqnet`` command.
 
-Registered by :func:`satqnet_core.cli.build_parser`. ROS (rclpy and the
-``satqnet_ros`` package) is imported inside the verbs only, so satqnet_core
-keeps working, and its CLI keeps listing these verbs, without ROS.
+Declared in the ``satqnet.verbs`` entry-point group (setup.py), as ROS 2
+packages add ``ros2`` verbs through ``ros2cli.command``; satqnet_core's CLI
+finds them with importlib.metadata (:mod:`satqnet_core.cli.plugins`) once
+the workspace is sourced. This module imports no ROS code itself: rclpy and
+the nodes load inside the verbs, so ``satqnet --help`` stays quick.
 """
 
 import importlib
 import sys
 from pathlib import Path
 
-from satqnet_core.cli import positive_float
+from satqnet_core.cli.args import add_config_args, positive_float
 from satqnet_core.errors import SatqnetError
 
-__all__ = ["register", "cmd_twin", "cmd_monitor"]
+__all__ = ["register_twin", "register_monitor", "cmd_twin", "cmd_monitor"]
 
 
-def _import_ros_package():
-    """Import ``satqnet_ros`` (from the install space, or the source tree next to us)."""
+def _require_rclpy():
+    """Fail with one line, not a traceback, where this environment lacks ROS 2."""
     try:
-        return importlib.import_module("satqnet_ros.twin")
-    except ImportError as first:
-        src = Path(__file__).resolve().parents[2] / "satqnet_ros"
-        if (src / "satqnet_ros" / "__init__.py").is_file() and str(src) not in sys.path:
-            sys.path.insert(0, str(src))
-            try:
-                return importlib.import_module("satqnet_ros.twin")
-            except ImportError:
-                pass
-        raise SatqnetError(f"this verb needs ROS 2 (rclpy) and the satqnet_ros package: {first}") from None
+        importlib.import_module("rclpy")
+    except ImportError as exc:
+        raise SatqnetError(f"this verb needs ROS 2 (rclpy): {exc}; source install/setup.bash") from None
 
 
 def cmd_twin(args):
     """Run the ROS 2 twin to the horizon; print the summary table and the run directory."""
-    from satqnet_core.cli import describe_scenario
+    from satqnet_core.cli.run import describe_scenario
     from satqnet_core.config import load_config
     from satqnet_core.results import default_run_dir, format_summary_table
     from satqnet_core.scenario import Scenario
 
     cfg = load_config(args.config, args.overrides)  # bad input fails here, before any node starts
     print(describe_scenario(Scenario.from_config(cfg)))
-    twin = _import_ros_package()
+    _require_rclpy()
+    from . import twin
     out = Path(args.out) if args.out else default_run_dir(cfg)
     controller = {"mode": args.mode, "real_time_factor": args.real_time_factor,
                   "forecast": not args.no_forecast, "lookahead_s": args.lookahead_s}
@@ -67,8 +63,8 @@ def cmd_monitor(args):
     import os
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    _import_ros_package()
-    from satqnet_ros.monitor import run_monitor
+    _require_rclpy()
+    from .monitor import run_monitor
 
     rc = run_monitor(namespace=args.namespace, interval_s=args.interval, count=args.count,
                      timeout_s=args.timeout, criterion=args.criterion)
@@ -78,8 +74,8 @@ def cmd_monitor(args):
     return rc
 
 
-def register(sub, add_config_args):
-    """Add the ``twin`` and ``monitor`` verbs to the ``satqnet`` subparsers."""
+def register_twin(sub):
+    """Add the ``twin`` verb (entry point ``satqnet.verbs: twin``)."""
     p = sub.add_parser("twin", help="run the ROS 2 digital twin (lockstep sim time) and write a run directory")
     add_config_args(p)
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC timestamp>-<config hash>)")
@@ -94,6 +90,9 @@ def register(sub, add_config_args):
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_twin)
 
+
+def register_monitor(sub):
+    """Add the ``monitor`` verb (entry point ``satqnet.verbs: monitor``)."""
     p = sub.add_parser("monitor", help="print live metrics and waits of a running twin")
     p.add_argument("--namespace", default="/satqnet", help="twin namespace (default /satqnet)")
     p.add_argument("--interval", type=positive_float, default=1.0, metavar="S", help="seconds between prints")

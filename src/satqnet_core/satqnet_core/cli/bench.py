@@ -9,6 +9,7 @@ the pass/fail table. Another benchmark joins by adding an entry.
 import time
 
 from .. import bench
+from .args import add_config_args
 
 __all__ = ["TARGETS", "register", "cmd_bench"]
 
@@ -168,7 +169,7 @@ def cmd_bench(args):
     return 0
 
 
-def register(subparsers, add_config_args):
+def register(subparsers):
     """Add the ``bench`` verb."""
     p = subparsers.add_parser("bench", help="measure the engine against its performance targets")
     add_config_args(p)

@@ -1,12 +1,12 @@
 """``satqnet report``: envelope analyses, figures and a Markdown/HTML report of a sweep.
 
-Registered by :func:`satqnet_core.cli.build_parser`; the work is in
+Listed in :data:`satqnet_core.cli.VERBS`; the work is in
 :mod:`satqnet_core.report`.
 """
 
 import argparse
 
-from . import positive_float
+from .args import positive_float
 
 __all__ = ["register", "cmd_report"]
 
@@ -21,7 +21,7 @@ def _float_list(text):
     return values
 
 
-def register(subparsers, add_config_args):
+def register(subparsers):
     """Add the ``report`` verb to the ``satqnet`` parser."""
     p = subparsers.add_parser(
         "report", help="envelope analyses, figures (PNG + CSV) and a Markdown/HTML report of sweep results",

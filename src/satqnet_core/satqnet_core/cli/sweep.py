@@ -1,17 +1,17 @@
 """``satqnet sweep``: run a design-space sweep into a Parquet dataset.
 
-Registered by :func:`satqnet_core.cli.build_parser`; the work is in
+Listed in :data:`satqnet_core.cli.VERBS`; the work is in
 :mod:`satqnet_core.sweep`.
 """
 
 import sys
 
-from . import positive_int
+from .args import add_config_args, positive_int
 
 __all__ = ["register", "cmd_sweep"]
 
 
-def register(subparsers, add_config_args):
+def register(subparsers):
     """Add the ``sweep`` verb to the ``satqnet`` parser."""
     p = subparsers.add_parser(
         "sweep", help="run a design-space sweep (process pool or Dask) into a Parquet dataset",

@@ -1,0 +1,46 @@
+"""Shared argument handling of the ``satqnet`` verbs: typed converters, ``--config``/``--set``.
+
+Converters raise :class:`argparse.ArgumentTypeError` with the reason, so a bad
+value is one argparse error line naming the option (as ros2cli's typed
+arguments do).
+"""
+
+import argparse
+
+__all__ = ["positive_float", "positive_int", "add_config_args", "config_from_args"]
+
+
+def positive_float(text):
+    """argparse type: a number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value:g} is not > 0")
+    return value
+
+
+def positive_int(text):
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not >= 1")
+    return value
+
+
+def add_config_args(p):
+    """Add ``--config FILE`` and the repeatable ``--set KEY=VALUE`` to a verb's parser."""
+    p.add_argument("--config", metavar="FILE", help="run config YAML (default: the embedded config/baseline.yaml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any config key, e.g. --set time.horizon_s=600 (repeatable)")
+
+
+def config_from_args(args):
+    """The resolved config named by ``--config`` and ``--set`` (bad input: ConfigError)."""
+    from ..config import load_config
+
+    return load_config(args.config, args.overrides)

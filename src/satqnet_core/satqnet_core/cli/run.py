@@ -1,0 +1,96 @@
+"""``satqnet run``: one simulation of a config, written as a run directory."""
+
+import sys
+import time
+from pathlib import Path
+
+from .args import add_config_args, config_from_args
+
+__all__ = ["register", "cmd_run", "describe_scenario"]
+
+
+def describe_scenario(scenario):
+    """Short text description of the lattice and constellation."""
+    c = scenario.constellation
+    lines = [f"constellation: {c.n_satellites} satellites in {len(c.shells)} shell(s)"]
+    for s in c.shells:
+        lines.append(f"  shell h = {s.altitude_km:g} km, i = {s.inclination_deg:g} deg, "
+                     f"{s.planes} planes x {s.sats_per_plane} satellites")
+    st = scenario.stations
+    lines.append(f"ground: {scenario.n_stations} stations ({int(st.snapped.sum())} snapped to land), "
+                 f"{scenario.n_cities} cities on {len(set(scenario.city_station.tolist()))} stations")
+    lines.append(f"service: {scenario.policy.upper()} T = {scenario.terminals}; "
+                 f"{scenario.n_epochs} epochs of {scenario.step_s:g} s")
+    return "\n".join(lines)
+
+
+class _Progress:
+    """tqdm progress bar in simulated time (epochs and epochs/s)."""
+
+    def __init__(self, total, desc, disable=False):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc=desc, unit="epoch", dynamic_ncols=True, disable=disable,
+                        mininterval=0.5, file=sys.stderr)
+
+    def __call__(self, n):
+        self.bar.update(n)
+
+    def close(self):
+        self.bar.close()
+
+
+def cmd_run(args):
+    """Run one simulation and write its run directory."""
+    from ..engine import run_trace
+    from ..plots import write_run_plots
+    from ..results import RunDir, default_run_dir, format_summary_table, summarize, write_epochs_parquet
+    from ..scenario import Scenario
+
+    cfg = config_from_args(args)
+    t0 = time.perf_counter()
+    scenario = Scenario.from_config(cfg)
+    t_build = time.perf_counter() - t0
+    print(describe_scenario(scenario))
+    out = Path(args.out) if args.out else default_run_dir(cfg)
+    run_dir = RunDir(out, cfg)
+    bar = _Progress(scenario.n_epochs, "sim epochs", disable=args.quiet)
+    try:
+        trace = run_trace(scenario, progress=bar)
+    except KeyboardInterrupt:
+        bar.close()
+        run_dir.mark_interrupted("KeyboardInterrupt before the last epoch")
+        print(f"\ninterrupted: {out} is marked INCOMPLETE (no summary written)", file=sys.stderr)
+        return 130
+    bar.close()
+    timing = dict(trace.timing)
+    timing["scenario_s"] = t_build
+    timing["epochs_per_s"] = scenario.n_epochs / max(timing["total_s"], 1e-9)
+    counts = {"n_satellites": scenario.n_satellites, "n_stations": scenario.n_stations,
+              "n_cities": scenario.n_cities, "period_s": scenario.constellation.primary_period_s}
+    t1 = time.perf_counter()
+    summary = summarize(trace, cfg, counts, timing=None)
+    timing["statistics_s"] = time.perf_counter() - t1
+    write_epochs_parquet(trace, run_dir.path / "epochs.parquet")
+    if not args.no_plots:
+        write_run_plots(run_dir.path, trace, scenario, summary)
+    timing["wall_s"] = time.perf_counter() - t0
+    summary["timing"] = {k: round(float(v), 4) for k, v in timing.items()}
+    run_dir.write_summary(summary)
+    run_dir.finish()
+    print()
+    print(format_summary_table(summary))
+    print()
+    print(f"wall {timing['wall_s']:.1f} s ({timing['epochs_per_s']:.0f} epochs/s in the engine)")
+    print(f"run directory: {out}")
+    return 0
+
+
+def register(sub):
+    """Add the ``run`` verb."""
+    p = sub.add_parser("run", help="run one simulation (default: the baseline) and write a run directory")
+    add_config_args(p)
+    p.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC timestamp>-<config hash>)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
