@@ -17,8 +17,8 @@
   <exec_depend>python3-pyarrow</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <exec_depend>python3-sgp4</exec_depend>
-  <exec_depend>python3-skyfield</exec_depend>
+  <test_depend>python3-sgp4</test_depend>
+  <test_depend>python3-skyfield</test_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

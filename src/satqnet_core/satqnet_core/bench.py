@@ -2,7 +2,7 @@
 
 Every figure here is measured, never asserted by a test: the functions take
 their sizes as arguments so that ``tests/test_perf_equivalence.py`` can run
-them on tiny cases, and ``satqnet bench`` (``cli_bench.py``) runs them on the
+them on tiny cases, and ``satqnet bench`` (``cli/bench.py``) runs them on the
 real ones, prints the targets with pass/fail and writes
 ``benchmarks/results.json`` and ``benchmarks/scaling.png``.
 

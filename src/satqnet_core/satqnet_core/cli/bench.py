@@ -8,7 +8,8 @@ the pass/fail table. Another benchmark joins by adding an entry.
 
 import time
 
-from . import bench
+from .. import bench
+from .args import add_config_args
 
 __all__ = ["TARGETS", "register", "cmd_bench"]
 
@@ -131,7 +132,7 @@ TARGETS = {
 
 def cmd_bench(args):
     """Run the selected benchmarks, print the targets, write results.json (and the plot)."""
-    from .config import load_config
+    from ..config import load_config
 
     cfg = load_config(args.config, args.overrides)
     names = list(TARGETS) if args.target == "all" else [args.target]
@@ -168,7 +169,7 @@ def cmd_bench(args):
     return 0
 
 
-def register(subparsers, add_config_args):
+def register(subparsers):
     """Add the ``bench`` verb."""
     p = subparsers.add_parser("bench", help="measure the engine against its performance targets")
     add_config_args(p)
