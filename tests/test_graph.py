@@ -1,6 +1,7 @@
 """Graph metrics and window unions (MODEL.md s7) against networkx brute force."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -45,7 +46,7 @@ def test_window_forest_equals_brute_force_unions(seed, n_st, K, n_cities, max_ed
     for a, b in edges:
         wf.push(a, b)
         assert wf.forest_size <= n_st - 1
-    assert wf.complete
+    assert wf.next_epoch == K
     for wi, n in enumerate(windows):
         pairs, lcc = window_metrics_reference(n_st, edges, city_station, n)
         np.testing.assert_array_equal(wf.win_pairs[wi], pairs)
@@ -65,15 +66,7 @@ def test_instantaneous_metrics_equal_networkx(seed, n_st, n_cities):
     (a, b), = random_trace(seed, n_st, 1, 3 * n_st)
     rate = rng.uniform(1.0, 1e4, a.size)
 
-    class Scn:
-        n_epochs = 1
-        step_s = 1.0
-        windows_n = [1]
-        thresholds = [0.5]
-        n_stations = n_st
-        station_cities = np.bincount(city_station, minlength=n_st)
-
-    conn = Connectivity(Scn())
+    conn = Connectivity(1.0, n_st, np.bincount(city_station, minlength=n_st), [1], [0.5], 1)
     m = conn.push(EdgeList(a, b, np.zeros(a.size, np.int32), rate))
     ref = epoch_metrics_reference(n_st, a, b, rate, city_station)
     total = n_cities * (n_cities - 1) // 2
@@ -95,6 +88,19 @@ def test_unit_window_is_the_instantaneous_graph_and_unions_are_monotone():
     np.testing.assert_array_equal(wf.win_lcc[0], wf.inst_lcc)
     assert (np.diff(wf.win_pairs, axis=0) >= 0).all()
     assert (np.diff(wf.win_lcc, axis=0) >= 0).all()
+
+
+def test_forest_filled_by_the_fused_kernel_refuses_pushes_until_reset():
+    wf = WindowForest(3, np.ones(3, np.int64), [1], [1.0], 4)
+    wf.push(np.array([0], np.int32), np.array([1], np.int32))
+    with pytest.raises(ValueError, match="must be in 1..4"):
+        wf.mark_filled(5)
+    wf.mark_filled(3)
+    assert wf.next_epoch == 3
+    with pytest.raises(ValueError, match="reset"):
+        wf.push(np.empty(0, np.int32), np.empty(0, np.int32))
+    wf.reset()
+    assert wf.push(np.array([1], np.int32), np.array([2], np.int32)) == (1, 2)
 
 
 def test_hand_trace_accumulation_and_clipping():

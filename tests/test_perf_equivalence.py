@@ -39,7 +39,7 @@ def small_scenario():
 def per_epoch_trace(scenario):
     """The ROS twin's path: one epoch at a time through the public API."""
     link = LinkService.from_scenario(scenario)
-    conn = Connectivity(scenario)
+    conn = Connectivity.from_scenario(scenario)
     for k in range(scenario.n_epochs):
         conn.push(link.edges(scenario.satellite_ecef_m(k, k + 1)[0]))
     return conn.trace()

@@ -5,7 +5,6 @@ a small scenario (120 satellites, 120 epochs), and compares against the
 batch engine on the same config.
 """
 
-import math
 import pathlib
 import subprocess
 import sys
@@ -32,10 +31,10 @@ from satqnet_core.config import load_config  # noqa: E402
 from satqnet_core.engine import run_trace  # noqa: E402
 from satqnet_core.results import summarize  # noqa: E402
 from satqnet_core.scenario import Scenario  # noqa: E402
-from satqnet_core.waits import down_runs, forward_waits  # noqa: E402
+from satqnet_core.waits import forward_waits  # noqa: E402
 from satqnet_ros import common, messages  # noqa: E402
 from satqnet_ros.connectivity_node import ConnectivityNode  # noqa: E402
-from satqnet_ros.controller_node import ControllerNode, Forecaster, WaitTracker  # noqa: E402
+from satqnet_ros.controller_node import ControllerNode  # noqa: E402
 from satqnet_ros.link_service_node import LinkServiceNode, station_table  # noqa: E402
 from satqnet_ros.monitor import MonitorNode, format_status  # noqa: E402
 from satqnet_ros.orbit_node import OrbitNode  # noqa: E402
@@ -53,9 +52,7 @@ def batch():
     cfg = load_config(None, SMALL)
     scenario = Scenario.from_config(cfg)
     trace = run_trace(scenario)
-    counts = {"n_satellites": scenario.n_satellites, "n_stations": scenario.n_stations,
-              "n_cities": scenario.n_cities, "period_s": scenario.constellation.primary_period_s}
-    return {"cfg": cfg, "scenario": scenario, "trace": trace, "summary": summarize(trace, cfg, counts)}
+    return {"cfg": cfg, "scenario": scenario, "trace": trace, "summary": summarize(trace, cfg, scenario.counts())}
 
 
 def _params(extra=None, sim_time=True):
@@ -281,55 +278,6 @@ def test_external_clock_forecast_and_waits(rclpy_context, graph, batch, tmp_path
     assert "epoch" in text and "theta" in text
 
 
-def test_forecast_with_a_short_lookahead(batch):
-    scenario, trace = batch["scenario"], batch["trace"]
-    K, dt, L = scenario.n_epochs, scenario.step_s, 5
-    fc = Forecaster(Scenario.from_config(batch["cfg"]))
-    w1 = list(trace.windows_n).index(1)
-    expected = np.stack([np.stack([forward_waits(trace.up(c, ti, w1), dt) for ti in range(len(trace.thresholds))])
-                         for c in ("city", "lcc")])
-    for k in range(K):
-        got = fc.waits_s(k, L)
-        exp = expected[:, :, k]
-        within = exp <= L * dt
-        np.testing.assert_array_equal(got[within], exp[within])
-        beyond = ~within
-        # not up within the look-ahead: inf only once the look-ahead reaches the trace end
-        want = np.where(np.isinf(exp) & (k + L >= K - 1), np.inf, np.nan)
-        np.testing.assert_array_equal(got[beyond], want[beyond])
-        assert fc.computed == min(K, k + L + 1)  # each epoch computed once, L ahead
-
-
-def test_wait_tracker_follows_the_batch_statistics(batch):
-    trace, dt = batch["trace"], batch["scenario"].step_s
-    need = np.stack([trace.need_pairs, trace.need_lcc])
-    tr = WaitTracker(need, len(trace.windows_n), dt)
-    K = trace.n_epochs
-    for k in range(K):
-        for w in range(len(trace.windows_n)):
-            tr.update(w, k, trace.win_pairs[w, k], trace.win_lcc[w, k])
-        if k in (K // 3, K - 1):
-            table = tr.table(trace.thresholds, trace.windows_n * dt, ["city", "lcc"])
-            for row in table:
-                crit = messages.CRITERIA[row["criterion"]]
-                ti = list(trace.thresholds).index(row["threshold"])
-                wi = list(trace.windows_n * dt).index(row["window_s"])
-                up = trace.up(crit, ti, wi)[: k + 1]  # what is known at epoch k
-                waits = forward_waits(up, dt)
-                finite = waits[np.isfinite(waits)]
-                mean = finite.mean() if finite.size else math.nan
-                assert row["mean_wait_s"] == pytest.approx(mean, rel=1e-12, nan_ok=True)  # summation order only
-                _, lengths = down_runs(up)
-                assert row["n_down_runs"] == lengths.size
-                assert row["last_down_s"] == pytest.approx(lengths[-1] * dt if lengths.size else math.nan,
-                                                           nan_ok=True)
-                assert bool(row["up"]) == bool(up[-1])
-                ups = np.flatnonzero(up)
-                run_start = ups[-1] + 1 if ups.size else 0
-                assert row["open_down_s"] == (0.0 if up[-1] else (k - run_start + 1) * dt)
-                assert row["up_fraction"] == pytest.approx(up.mean(), rel=1e-12)
-
-
 @pytest.mark.parametrize("module, args, key", [
     ("orbit_node", ["-p", "time.horizon_s:=-5.0"], "time.horizon_s"),
     ("controller_node", ["-p", "mode:=sideways"], "mode"),
@@ -394,3 +342,10 @@ def test_realtime_mode_paces_and_accounts_for_drops(rclpy_context, graph, batch,
     if timing["dropped_epochs"] == 0:  # the pipeline kept up: nothing differs from the batch
         assert _without_timing(ctl.summary) == batch["summary"]
     assert ctl.summary["n_epochs"] == batch["scenario"].n_epochs
+
+
+def test_message_criterion_codes_are_the_core_row_order():
+    # the controller passes message criterion codes to streaming.TraceCollector as its row indices
+    from satqnet_core.streaming import CRITERIA
+
+    assert messages.CRITERIA == CRITERIA

@@ -40,10 +40,7 @@ DEADLINE_S = 120.0
 def batch_summary():
     cfg = load_config(None, SMALL)
     scenario = Scenario.from_config(cfg)
-    trace = run_trace(scenario)
-    counts = {"n_satellites": scenario.n_satellites, "n_stations": scenario.n_stations,
-              "n_cities": scenario.n_cities, "period_s": scenario.constellation.primary_period_s}
-    return summarize(trace, cfg, counts)
+    return summarize(run_trace(scenario), cfg, scenario.counts())
 
 
 def _without_timing(summary):

@@ -10,6 +10,7 @@ import pytest
 from satqnet_core import cli
 from satqnet_core.config import load_config
 from satqnet_core.engine import run_trace
+from satqnet_core.run import run_config
 from satqnet_core.scenario import Scenario
 from satqnet_core.waits import forward_waits
 
@@ -111,13 +112,30 @@ def test_same_config_gives_byte_identical_outputs(run_dir, tmp_path):
     assert pq.read_table(run_dir / "epochs.parquet").equals(pq.read_table(b / "epochs.parquet"))
 
 
+def test_run_config_is_the_run_directory_content(run_dir):
+    cfg = load_config(run_dir / "config.resolved.yaml")
+    result = run_config(cfg)
+    s = json.loads((run_dir / "summary.json").read_text())
+    timing = s.pop("timing")
+    assert result.summary == s
+    assert set(result.timing) == set(timing)  # the CLI reports the same stages
+    assert result.scenario.counts() == {"n_satellites": 360, "n_stations": result.scenario.n_stations,
+                                        "n_cities": 120,
+                                        "period_s": result.scenario.constellation.primary_period_s}
+    t = pq.read_table(run_dir / "epochs.parquet").to_pydict()
+    np.testing.assert_array_equal(t["S"], result.trace.S)
+    # a prebuilt scenario (as the CLI and bench pass it): same content, its build not timed here
+    again = run_config(cfg, scenario=result.scenario)
+    assert again.summary == s and "scenario_s" not in again.timing
+
+
 def test_interrupted_run_is_marked_incomplete(tmp_path, monkeypatch):
-    import satqnet_core.engine as engine
+    import satqnet_core.run as run
 
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(engine, "run_trace", boom)
+    monkeypatch.setattr(run, "run_trace", boom)
     out = tmp_path / "cut"
     args = ["run", "--out", str(out), "--quiet"] + sum((["--set", s] for s in SMALL), [])
     assert cli.main(args) == 130

@@ -169,7 +169,7 @@ def per_epoch_costs(scenario, epochs=300):
     t0 = time.perf_counter()
     edges = [link.edges(out[k]) for k in range(k1)]
     t_edges = time.perf_counter() - t0
-    conn = Connectivity(scenario)
+    conn = Connectivity.from_scenario(scenario)
     t0 = time.perf_counter()
     for e in edges:
         conn.push(e)
@@ -203,8 +203,8 @@ def run_target(cfg, n_epochs=None, per_epoch=False):
         the per-epoch part scaled), ``ms_per_epoch`` (steady state), counts
         and the link-service work counters.
     """
-    from .engine import LinkService, run_trace
-    from .results import summarize
+    from .engine import LinkService
+    from .run import run_config
     from .scenario import Scenario
 
     K_full = config_mod.n_epochs(cfg)
@@ -217,14 +217,11 @@ def run_target(cfg, n_epochs=None, per_epoch=False):
     link = LinkService.from_scenario(scenario)
     link.edges(scenario.satellite_ecef_m(0, 1)[0])  # first build of the candidate lists: a one-off
     lists_s = time.perf_counter() - t1
-    trace = run_trace(scenario, link=link)
-    engine_s = time.perf_counter() - t1
+    result = run_config(run_cfg, scenario=scenario, link=link)
+    trace, summary = result.trace, result.summary
+    engine_s = lists_s + result.timing["total_s"]
     once_s = lists_s + trace.timing["setup_s"]
-    counts = {"n_satellites": scenario.n_satellites, "n_stations": scenario.n_stations,
-              "n_cities": scenario.n_cities, "period_s": scenario.constellation.primary_period_s}
-    t2 = time.perf_counter()
-    summary = summarize(trace, run_cfg, counts)
-    stats_s = time.perf_counter() - t2
+    stats_s = result.timing["statistics_s"]
     cpu_s = time.process_time() - cpu0
     K = scenario.n_epochs
     total = engine_s + stats_s
@@ -370,17 +367,6 @@ def visibility_benchmark(epochs=600, planes=72, sats_per_plane=22, n_stations=10
             "identical": identical}
 
 
-class _WindowScenario:
-    # what Connectivity reads from a Scenario, with other windows and length
-    def __init__(self, scenario, windows_n, n_epochs):
-        self.n_epochs = int(n_epochs)
-        self.step_s = scenario.step_s
-        self.windows_n = list(windows_n)
-        self.thresholds = list(scenario.thresholds)
-        self.n_stations = scenario.n_stations
-        self.station_cities = scenario.station_cities
-
-
 def window_benchmark(epochs=1800, windows=((10,), (14400,), (1, 10, 60, 3600, 14400)), config_overrides=None,
                      cfg=None, repeats=6):
     """``Connectivity.push`` over one recorded edge trace with different window sets.
@@ -390,7 +376,7 @@ def window_benchmark(epochs=1800, windows=((10,), (14400,), (1, 10, 60, 3600, 14
     times (best time kept). The window forest's cost does not depend on the
     windows.
     """
-    from .engine import Connectivity, LinkService
+    from .engine import BATCH_BLOCK_EPOCHS, Connectivity, LinkService
     from .scenario import Scenario
 
     if cfg is None:
@@ -399,8 +385,8 @@ def window_benchmark(epochs=1800, windows=((10,), (14400,), (1, 10, 60, 3600, 14
     K = min(int(epochs), base.n_epochs)
     link = LinkService.from_scenario(base)
     edges = []
-    for k0 in range(0, K, 64):
-        pos = base.satellite_ecef_m(k0, min(K, k0 + 64))
+    for k0 in range(0, K, BATCH_BLOCK_EPOCHS):
+        pos = base.satellite_ecef_m(k0, min(K, k0 + BATCH_BLOCK_EPOCHS))
         edges.extend(link.edges(p) for p in pos)
     best = [math.inf] * len(windows)
     # round robin, best of each, no garbage collection inside the clock: a
@@ -410,7 +396,7 @@ def window_benchmark(epochs=1800, windows=((10,), (14400,), (1, 10, 60, 3600, 14
     try:
         for _ in range(int(repeats) + 1):
             for i, w in enumerate(windows):
-                conn = Connectivity(_WindowScenario(base, w, K))
+                conn = Connectivity(base.step_s, base.n_stations, base.station_cities, w, base.thresholds, K)
                 t0 = time.perf_counter()
                 for e in edges:
                     conn.push(e)

@@ -115,9 +115,9 @@ class _Progress:
 
 def cmd_run(args):
     """Run one simulation and write its run directory."""
-    from .engine import run_trace
     from .plots import write_run_plots
-    from .results import RunDir, default_run_dir, format_summary_table, summarize, write_epochs_parquet
+    from .results import RunDir, default_run_dir, format_summary_table, write_epochs_parquet
+    from .run import run_config
     from .scenario import Scenario
 
     cfg = _load(args)
@@ -129,21 +129,15 @@ def cmd_run(args):
     run_dir = RunDir(out, cfg)
     bar = _Progress(scenario.n_epochs, "sim epochs", disable=args.quiet)
     try:
-        trace = run_trace(scenario, progress=bar)
+        result = run_config(cfg, progress=bar, scenario=scenario)
     except KeyboardInterrupt:
         bar.close()
         run_dir.mark_interrupted("KeyboardInterrupt before the last epoch")
         print(f"\ninterrupted: {out} is marked INCOMPLETE (no summary written)", file=sys.stderr)
         return 130
     bar.close()
-    timing = dict(trace.timing)
-    timing["scenario_s"] = t_build
-    timing["epochs_per_s"] = scenario.n_epochs / max(timing["total_s"], 1e-9)
-    counts = {"n_satellites": scenario.n_satellites, "n_stations": scenario.n_stations,
-              "n_cities": scenario.n_cities, "period_s": scenario.constellation.primary_period_s}
-    t1 = time.perf_counter()
-    summary = summarize(trace, cfg, counts, timing=None)
-    timing["statistics_s"] = time.perf_counter() - t1
+    trace, summary = result.trace, result.summary
+    timing = dict(result.timing, scenario_s=t_build)
     write_epochs_parquet(trace, run_dir.path / "epochs.parquet")
     if not args.no_plots:
         write_run_plots(run_dir.path, trace, scenario, summary)

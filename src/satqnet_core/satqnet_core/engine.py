@@ -46,7 +46,13 @@ from .kernels import (
     visible_pairs,
 )
 
-__all__ = ["EdgeList", "LinkService", "Connectivity", "Trace", "run_trace", "orbit_elements", "fast_orbit_matches"]
+__all__ = ["BATCH_BLOCK_EPOCHS", "EdgeList", "LinkService", "Connectivity", "Trace", "run_trace", "orbit_elements",
+           "fast_orbit_matches"]
+
+# Epochs per fused-kernel call and per block of Scenario.satellite_ecef_m:
+# the ROS orbit node propagates in the same aligned blocks, so both
+# front-ends feed the link model bit-identical coordinates.
+BATCH_BLOCK_EPOCHS = 64
 
 
 @dataclass
@@ -153,10 +159,25 @@ class LinkService:
             self._buf = EdgeBuffers(self._st.n, n_sat, self._policy, self.terminals)
             self._buf.counters[:] = counters
 
-    def _grow(self, status):
+    def grow_candidates(self, status):
+        """Grow the candidate lists after a kernel returned ``status`` < 0.
+
+        :data:`~satqnet_core.kernels.STATUS_CANDIDATES_FULL` is the only
+        such status; the caller then repeats the epoch with
+        :meth:`kernel_args` (results never depend on the list sizes).
+        """
         if status != STATUS_CANDIDATES_FULL:
             raise RuntimeError(f"unexpected kernel status {status}")
         self._cache = self._cache.grown()
+
+    def kernel_args(self, n_sat):
+        """The kernels' argument tuples (stations, cache, link, buffers) for ``n_sat`` satellites.
+
+        For callers of the fused kernel (``run_trace``): valid until the next
+        :meth:`grow_candidates`; buffers are resized when ``n_sat`` changes.
+        """
+        self._fit(int(n_sat))
+        return self._tuples()
 
     def _tuples(self):
         # the kernels' argument tuples, rebuilt only when a buffer is replaced
@@ -178,13 +199,12 @@ class LinkService:
         sat = np.ascontiguousarray(sat_ecef_m, dtype=np.float64)
         if sat.ndim != 2 or sat.shape[1] != 3:
             raise ValueError(f"sat_ecef_m must have shape (n_sat, 3), got {sat.shape}")
-        self._fit(sat.shape[0])
         while True:
-            st, vc, lk, eb = self._tuples()
+            st, vc, lk, eb = self.kernel_args(sat.shape[0])
             n = service_edges_tuples(sat, st, vc, lk, eb)
             if n >= 0:
                 break
-            self._grow(n)
+            self.grow_candidates(n)
         b = self._buf
         return EdgeList(b.out_a[:n].copy(), b.out_b[:n].copy(), b.out_s[:n].copy(), b.out_r[:n].copy())
 
@@ -236,6 +256,35 @@ class Trace:
     def n_epochs(self):
         return int(self.S.shape[0])
 
+    @classmethod
+    def from_series(cls, step_s, n_stations, counts, windows_n, lcc_frac, city_frac, S, E, n_edges, win_pairs,
+                    win_lcc, accum, timing=None):
+        """A trace holding copies of the given series (every front-end assembles its trace here).
+
+        Parameters
+        ----------
+        step_s : float
+        n_stations : int
+        counts : graph.ThresholdCounts
+            Thresholds and the counts they require.
+        windows_n : (n_windows,) int array
+            Window lengths in epochs, ascending (the rows of ``win_*``).
+        lcc_frac, city_frac, S, E, n_edges : (K,) arrays
+            Instantaneous series (MODEL.md s7).
+        win_pairs, win_lcc : (n_windows, K) int arrays
+        accum : (2 * n_thresholds, K) int array
+            A_k in epochs, -1 where never reached.
+        timing : dict, optional
+        """
+        return cls(
+            step_s=float(step_s), n_stations=int(n_stations), total_pairs=int(counts.total_pairs),
+            windows_n=np.array(windows_n, np.int64), thresholds=np.array(counts.thresholds, np.float64),
+            lcc_frac=np.array(lcc_frac, np.float64), city_frac=np.array(city_frac, np.float64),
+            S=np.array(S, np.float64), E=np.array(E, np.float64), n_edges=np.array(n_edges, np.int64),
+            win_pairs=np.array(win_pairs, np.int64), win_lcc=np.array(win_lcc, np.int64),
+            accum=np.array(accum, np.int64), need_pairs=np.array(counts.need_pairs, np.int64),
+            need_lcc=np.array(counts.need_lcc, np.int64), timing=dict(timing or {}))
+
     @property
     def t_s(self):
         return np.arange(self.n_epochs, dtype=np.float64) * self.step_s
@@ -255,16 +304,35 @@ class Trace:
 
 
 class Connectivity:
-    """Consumes edge lists in epoch order; keeps every per-epoch metric."""
+    """Consumes edge lists in epoch order; keeps every per-epoch metric.
 
-    def __init__(self, scenario):
-        self.scenario = scenario
-        K = scenario.n_epochs
-        self.forest = WindowForest(scenario.n_stations, scenario.station_cities, scenario.windows_n,
-                                   scenario.thresholds, K)
+    Parameters
+    ----------
+    step_s : float
+        Epoch step, s.
+    n_stations : int
+    station_cities : (N,) int array
+        Cities mapped to each station.
+    windows_n : sequence of int
+        Window lengths in epochs.
+    thresholds : sequence of float
+    n_epochs : int
+        K.
+    """
+
+    def __init__(self, step_s, n_stations, station_cities, windows_n, thresholds, n_epochs):
+        self.step_s = float(step_s)
+        self.n_stations = int(n_stations)
+        K = int(n_epochs)
+        self.forest = WindowForest(self.n_stations, station_cities, windows_n, thresholds, K)
         self.S = np.zeros(K)
         self.E = np.zeros(K)
         self.n_edges = np.zeros(K, np.int64)
+
+    @classmethod
+    def from_scenario(cls, scenario):
+        return cls(scenario.step_s, scenario.n_stations, scenario.station_cities, scenario.windows_n,
+                   scenario.thresholds, scenario.n_epochs)
 
     def reset(self):
         self.forest.reset()
@@ -289,8 +357,8 @@ class Connectivity:
         total = self.forest.total_pairs
         return {
             "k": k,
-            "t_s": k * self.scenario.step_s,
-            "lcc_frac": lcc / self.scenario.n_stations,
+            "t_s": k * self.step_s,
+            "lcc_frac": lcc / self.n_stations,
             "city_frac": pairs / total if total else 1.0,
             "S": self.S[k],
             "E": e,
@@ -301,14 +369,10 @@ class Connectivity:
         """The :class:`Trace` of the epochs pushed so far (complete at K)."""
         f = self.forest
         total = f.total_pairs
-        return Trace(
-            step_s=self.scenario.step_s, n_stations=self.scenario.n_stations, total_pairs=total,
-            windows_n=f.windows_n.copy(), thresholds=f.thresholds.copy(),
-            lcc_frac=f.inst_lcc / self.scenario.n_stations,
-            city_frac=f.inst_pairs / total if total else np.ones(f.n_epochs),
-            S=self.S.copy(), E=self.E.copy(), n_edges=self.n_edges.copy(),
-            win_pairs=f.win_pairs.copy(), win_lcc=f.win_lcc.copy(), accum=f.accum.copy(),
-            need_pairs=f.need_pairs.copy(), need_lcc=f.need_lcc.copy(), timing=dict(timing or {}))
+        return Trace.from_series(
+            self.step_s, self.n_stations, f.counts, f.windows_n, f.inst_lcc / self.n_stations,
+            f.inst_pairs / total if total else np.ones(f.n_epochs), self.S, self.E, self.n_edges,
+            f.win_pairs, f.win_lcc, f.accum, timing)
 
 
 def orbit_elements(scenario):
@@ -359,7 +423,7 @@ class _ForestState:
                                int(f.n_epochs))
 
 
-def run_trace(scenario, progress=None, block_epochs=64, link=None, fast_orbit=None):
+def run_trace(scenario, progress=None, block_epochs=BATCH_BLOCK_EPOCHS, link=None, fast_orbit=None):
     """Run the whole trace of a scenario (the batch engine).
 
     Each block of epochs is one call of the fused kernel
@@ -391,7 +455,7 @@ def run_trace(scenario, progress=None, block_epochs=64, link=None, fast_orbit=No
     """
     t0 = time.perf_counter()
     link = link or LinkService.from_scenario(scenario)
-    conn = Connectivity(scenario)
+    conn = Connectivity.from_scenario(scenario)
     f = conn.forest
     orbit = orbit_elements(scenario)
     if fast_orbit is None:
@@ -399,7 +463,6 @@ def run_trace(scenario, progress=None, block_epochs=64, link=None, fast_orbit=No
     fs = _ForestState(f)
     tr = TraceArgs(conn.S, conn.E, conn.n_edges, f.inst_pairs, f.inst_lcc, f.win_pairs, f.win_lcc, f.accum)
     n_sat = scenario.n_satellites
-    link._fit(n_sat)
     pos = np.zeros((n_sat, 3))
     no_block = np.zeros((0, n_sat, 3))
     orbit_t = orbit.args()
@@ -412,12 +475,12 @@ def run_trace(scenario, progress=None, block_epochs=64, link=None, fast_orbit=No
         pos_block = no_block if fast_orbit else np.ascontiguousarray(scenario.satellite_ecef_m(k0, k1))
         k = k0
         while k < k1:
-            st, vc, lk, eb = link._tuples()
+            st, vc, lk, eb = link.kernel_args(n_sat)
             given = no_block if fast_orbit else pos_block[k - k0:]
             k, status = run_block(k, k1, step, bool(fast_orbit), orbit_t, pos, given, st, vc, lk, eb, fs.args, tr)
             if status:
-                link._grow(status)
-        f.next_epoch = k1
+                link.grow_candidates(status)
+        f.mark_filled(k1)
         if progress is not None:
             progress(k1 - k0)
     t_end = time.perf_counter()

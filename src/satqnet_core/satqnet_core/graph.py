@@ -18,6 +18,7 @@ unions) the tests compare against.
 """
 
 import math
+from collections import namedtuple
 
 import networkx as nx
 import numpy as np
@@ -26,6 +27,8 @@ from .kernels import fill_accumulation, fill_windows, forest_step
 
 __all__ = [
     "required_count",
+    "ThresholdCounts",
+    "threshold_counts",
     "WindowForest",
     "epoch_metrics_reference",
     "window_metrics_reference",
@@ -41,6 +44,37 @@ def required_count(theta, total):
     of ``count/total`` (documented choice; MODEL.md section 8).
     """
     return int(math.ceil(theta * total - 1e-9))
+
+
+ThresholdCounts = namedtuple("ThresholdCounts", "thresholds total_pairs need_pairs need_lcc")
+
+
+def threshold_counts(n_stations, station_cities, thresholds):
+    """The counts each threshold requires (MODEL.md s8).
+
+    Parameters
+    ----------
+    n_stations : int
+    station_cities : (N,) int array
+        Number of traffic-matrix cities mapped to each station.
+    thresholds : sequence of float
+        Thresholds theta in (0, 1].
+
+    Returns
+    -------
+    ThresholdCounts
+        ``thresholds`` (float64 array), ``total_pairs`` (city pairs),
+        ``need_pairs`` and ``need_lcc`` (int64 arrays: connected city pairs
+        and largest-component size that meet each theta).
+    """
+    station_cities = np.asarray(station_cities, dtype=np.int64)
+    n_cities = int(station_cities.sum())
+    total_pairs = n_cities * (n_cities - 1) // 2
+    thresholds = np.asarray(thresholds, dtype=np.float64)
+    return ThresholdCounts(
+        thresholds, total_pairs,
+        np.array([required_count(t, total_pairs) for t in thresholds], np.int64),
+        np.array([required_count(t, int(n_stations)) for t in thresholds], np.int64))
 
 
 class WindowForest:
@@ -74,19 +108,20 @@ class WindowForest:
         self.station_cities = np.asarray(station_cities, dtype=np.int64)
         if self.station_cities.shape != (self.n_stations,):
             raise ValueError("station_cities must have one entry per station")
-        n_cities = int(self.station_cities.sum())
-        self.total_pairs = n_cities * (n_cities - 1) // 2
+        self.counts = threshold_counts(self.n_stations, self.station_cities, thresholds)
+        self.total_pairs = self.counts.total_pairs
         self.windows_n = np.asarray(sorted(windows_n), dtype=np.int64)
-        self.thresholds = np.asarray(thresholds, dtype=np.float64)
+        self.thresholds = self.counts.thresholds
         self.n_epochs = int(n_epochs)
-        self.need_pairs = np.array([required_count(t, self.total_pairs) for t in self.thresholds], np.int64)
-        self.need_lcc = np.array([required_count(t, self.n_stations) for t in self.thresholds], np.int64)
+        self.need_pairs = self.counts.need_pairs
+        self.need_lcc = self.counts.need_lcc
         self.reset()
 
     def reset(self):
         """Forget every epoch (back to k = 0)."""
         n, K = self.n_stations, self.n_epochs
         self.next_epoch = 0
+        self._filled_elsewhere = False
         self._fa = np.empty(0, np.int32)
         self._fb = np.empty(0, np.int32)
         self._fw = np.empty(0, np.int64)
@@ -116,6 +151,8 @@ class WindowForest:
         j = self.next_epoch
         if j >= self.n_epochs:
             raise ValueError(f"epoch {j} is past the trace end (K = {self.n_epochs})")
+        if self._filled_elsewhere:
+            raise ValueError("the fused kernel filled this forest's arrays (mark_filled): call reset() first")
         a = np.ascontiguousarray(a, dtype=np.int32)
         b = np.ascontiguousarray(b, dtype=np.int32)
         fa, fb, fw, rw, rp, rl = forest_step(j, a, b, self._fa, self._fb, self._fw,
@@ -133,10 +170,19 @@ class WindowForest:
         k = j - int(self.windows_n[w_index]) + 1
         return k if k >= 0 else -1
 
-    @property
-    def complete(self):
-        """True once all K epochs were pushed."""
-        return self.next_epoch == self.n_epochs
+    def mark_filled(self, k):
+        """Epochs before k were written into the result arrays by the fused kernel.
+
+        ``kernels.run_block`` keeps its own forest and fills ``inst_*``,
+        ``win_*`` and ``accum`` directly (``engine.run_trace``); this moves
+        ``next_epoch`` on to k. The forest's own union state is then stale,
+        so :meth:`push` refuses until :meth:`reset`.
+        """
+        k = int(k)
+        if not self.next_epoch <= k <= self.n_epochs:
+            raise ValueError(f"k = {k} must be in {self.next_epoch}..{self.n_epochs}")
+        self.next_epoch = k
+        self._filled_elsewhere = True
 
 
 def _city_pairs(graph, city_station):

@@ -50,7 +50,7 @@ def json_safe(obj):
     return obj
 
 
-def summarize(trace, cfg, scenario_counts, timing=None):
+def summarize(trace, cfg, scenario_counts):
     """The ``summary.json`` dict of a complete trace.
 
     Parameters
@@ -60,9 +60,14 @@ def summarize(trace, cfg, scenario_counts, timing=None):
         Resolved config.
     scenario_counts : dict
         ``n_satellites``, ``n_stations``, ``n_cities`` and ``period_s`` (the
-        primary-shell orbital period used for phase bins).
-    timing : dict, optional
-        Wall-clock block, kept apart from the reproducible content.
+        primary-shell orbital period used for phase bins):
+        :meth:`Scenario.counts <satqnet_core.scenario.Scenario.counts>`.
+
+    Returns
+    -------
+    dict
+        The reproducible content; callers add the wall-clock ``timing``
+        block last.
     """
     a = cfg["analysis"]
     method = a["tau_method"]
@@ -91,8 +96,6 @@ def summarize(trace, cfg, scenario_counts, timing=None):
         "series": series,
         "waits": waits,
     }
-    if timing is not None:
-        out["timing"] = dict(timing)
     return json_safe(out)
 
 

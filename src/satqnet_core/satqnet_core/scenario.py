@@ -6,13 +6,13 @@ from a config dict; the batch engine and every ROS node build theirs with
 :meth:`Scenario.from_config`, so both front-ends share one schema.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from . import config as config_mod
 from .constellation import Constellation, Shell
-from .earth import R_EARTH_M, gmst_rad, parse_utc
+from .earth import gmst_rad, parse_utc
 from .ground import build_stations
 from .link import LinkModel
 from .traffic import load_cities, map_cities_to_stations
@@ -59,8 +59,6 @@ class Scenario:
     policy: str
     terminals: int
     hub_nearest: bool
-    station_lat_rad: np.ndarray = field(repr=False, default=None)
-    station_lon_rad: np.ndarray = field(repr=False, default=None)
 
     @classmethod
     def from_config(cls, cfg):
@@ -86,8 +84,6 @@ class Scenario:
             policy=cfg["service"]["policy"],
             terminals=int(cfg["service"]["terminals"]),
             hub_nearest=cfg["service"]["neighborhood"] == "hub_nearest",
-            station_lat_rad=np.radians(np.asarray(stations.lat_deg, dtype=np.float64)),
-            station_lon_rad=np.radians(np.asarray(stations.lon_deg, dtype=np.float64)),
         )
 
     @property
@@ -115,6 +111,11 @@ class Scenario:
         """Satellite ECEF positions for epochs k0..k1-1, shape (k1-k0, n_sat, 3)."""
         return self.constellation.positions_ecef_m(self.times_rel_s(k0, k1), self.gmst0_rad)
 
-    @property
-    def r_earth_m(self):
-        return R_EARTH_M
+    def counts(self):
+        """The scenario's counts that ``results.summarize`` reports.
+
+        ``n_satellites``, ``n_stations``, ``n_cities`` and ``period_s`` (the
+        primary-shell orbital period, s, for the phase bins).
+        """
+        return {"n_satellites": self.n_satellites, "n_stations": self.n_stations, "n_cities": self.n_cities,
+                "period_s": self.constellation.primary_period_s}

@@ -48,7 +48,7 @@ class ConnectivityNode(Node):
         self.cfg = common.load_node_config(self)
         self.scenario = Scenario.from_config(self.cfg)
         self.sim = SimTime.from_config(self.cfg)
-        self.conn = Connectivity(self.scenario)
+        self.conn = Connectivity.from_scenario(self.scenario)
         self.conn.push(EdgeList.empty())  # loads the numba kernels now; _clear() resets the forest
         f = self.conn.forest
         self.n_epochs = self.scenario.n_epochs

@@ -16,26 +16,26 @@ Modes (parameter ``mode``):
 
 Per (criterion, threshold, window) in sim time it publishes ``waits``: up or
 down at the latest final window start, the open down run so far, the last
-completed down run, the running mean forward wait (MODEL.md s8). On every
+completed down run, the running mean forward wait (MODEL.md s8). The rows it
+receives go into a :class:`satqnet_core.streaming.TraceCollector`, whose
+:class:`~satqnet_core.streaming.WaitTracker` gives those values. On every
 clock epoch it publishes ``waits/forecast``: the forward wait W_k at W = dt
-per threshold, computed exactly by running the core engine ahead of sim time
-(own Scenario + LinkService + window forest) up to ``lookahead_s``; each
-epoch is computed once, so the cost per epoch is O(1) amortised. +inf: no up
-epoch before the trace end (as in the batch); NaN: none within the
-look-ahead, which ends before the trace does.
+per threshold from a :class:`satqnet_core.streaming.Forecaster`, which runs
+the core engine ahead of sim time up to ``lookahead_s`` (each epoch computed
+once). +inf: no up epoch before the trace end (as in the batch); NaN: none
+within the look-ahead, which ends before the trace does.
 
-At the horizon the node rebuilds the :class:`~satqnet_core.engine.Trace`
-from what it received (per-epoch metrics, window rows, accumulation rows),
-writes ``summary.json`` with :func:`satqnet_core.results.summarize` (the same
-numbers as ``satqnet run``) and ``epochs.parquet``, then completes its
-``done`` future (the executable exits) unless ``shutdown_when_done`` is false.
+At the horizon the collector assembles the :class:`~satqnet_core.engine.Trace`
+and :meth:`satqnet_core.run.RunResult.from_trace` summarises it (the same
+numbers as ``satqnet run``); the node writes ``summary.json`` and
+``epochs.parquet``, then completes its ``done`` future (the executable exits)
+unless ``shutdown_when_done`` is false.
 
 Services: ``~/pause`` (SetBool), ``~/step`` (Trigger: one epoch while
 paused), ``~/reset`` (Trigger: back to t_start with every statistic cleared;
 calls ``<connectivity_node>/reset`` first and restarts once it confirms).
 """
 
-import collections
 import math
 import time
 from pathlib import Path
@@ -47,163 +47,19 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import SetBool, Trigger
 
-from satqnet_core.engine import LinkService, Trace
 from satqnet_core.errors import ConfigError
-from satqnet_core.graph import WindowForest
-from satqnet_core.results import RunDir, default_run_dir, summarize, write_epochs_parquet
+from satqnet_core.results import RunDir, default_run_dir, write_epochs_parquet
+from satqnet_core.run import RunResult
 from satqnet_core.scenario import Scenario
+from satqnet_core.streaming import Forecaster, TraceCollector
 
 from . import common
-from .messages import (ACCUMULATION_DTYPE, CRITERIA, CRITERION_CODE, FORECAST_DTYPE, WAITS_DTYPE, WINDOW_DTYPE,
-                       MessageError, SimTime, from_cloud, metrics_dtype, to_cloud)
-from .orbit_node import BATCH_BLOCK_EPOCHS
+from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, FORECAST_DTYPE, WAITS_DTYPE, WINDOW_DTYPE, MessageError,
+                       SimTime, from_cloud, metrics_dtype, to_cloud)
 
-__all__ = ["ControllerNode", "WaitTracker", "Forecaster", "main"]
+__all__ = ["ControllerNode", "main"]
 
 MODES = ("lockstep", "realtime", "external")
-
-
-class WaitTracker:
-    """Streaming down-run and forward-wait state of many up/down series (M8).
-
-    Series are indexed (criterion, threshold, window); the values of one
-    window arrive in epoch order (:meth:`update`), one epoch at a time.
-
-    Parameters
-    ----------
-    need : (2, T) int array
-        Required city pairs (row 0) and LCC size (row 1) per threshold.
-    n_windows : int
-    step_s : float
-    """
-
-    def __init__(self, need, n_windows, step_s):
-        self.need = np.asarray(need, np.int64)
-        self.step_s = float(step_s)
-        shape = self.need.shape + (int(n_windows),)
-        self.k = np.full(n_windows, -1, np.int64)
-        self.up = np.zeros(shape, bool)
-        self.run_start = np.full(shape, -1, np.int64)
-        self.last_down = np.full(shape, -1, np.int64)
-        self.n_runs = np.zeros(shape, np.int64)
-        self.n_up = np.zeros(shape, np.int64)
-        self.wait_sum = np.zeros(shape, np.float64)  # finite forward waits so far, in epochs
-        self.wait_count = np.zeros(shape, np.int64)
-
-    def update(self, w, k, city_pairs, lcc_size):
-        """Window ``w``'s union starting at epoch k (the next one) became known."""
-        up = np.stack([city_pairs >= self.need[0], lcc_size >= self.need[1]])
-        rs = self.run_start[:, :, w]
-        closing = up & (rs >= 0)
-        length = np.where(closing, k - rs, 0)
-        # a down run of L epochs closes: its epochs waited L, L-1, ..., 1 epochs (M8 forward wait)
-        self.wait_sum[:, :, w] += length * (length + 1) / 2.0
-        self.wait_count[:, :, w] += length + up
-        self.last_down[:, :, w] = np.where(closing, length, self.last_down[:, :, w])
-        self.n_runs[:, :, w] += closing
-        self.n_up[:, :, w] += up
-        self.run_start[:, :, w] = np.where(up, -1, np.where(rs >= 0, rs, k))
-        self.up[:, :, w] = up
-        self.k[w] = k
-
-    def table(self, thresholds, window_s, criteria):
-        """The ``waits`` rows of the windows that have a value (criteria x thresholds x windows)."""
-        rows = []
-        dt = self.step_s
-        for c in criteria:
-            ci = CRITERION_CODE[c]
-            for w, ws in enumerate(window_s):
-                k = int(self.k[w])
-                if k < 0:
-                    continue
-                t = np.empty(len(thresholds), WAITS_DTYPE)
-                t["criterion"] = ci
-                t["threshold"] = thresholds
-                t["window_s"] = ws
-                t["k"] = k
-                up = self.up[ci, :, w]
-                rs = self.run_start[ci, :, w]
-                t["up"] = up
-                t["open_down_s"] = np.where(up, 0.0, (k - rs + 1) * dt)
-                ld = self.last_down[ci, :, w]
-                t["last_down_s"] = np.where(ld >= 0, ld * dt, np.nan)
-                cnt = self.wait_count[ci, :, w]
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    t["mean_wait_s"] = np.where(cnt > 0, self.wait_sum[ci, :, w] * dt / cnt, np.nan)
-                t["n_down_runs"] = self.n_runs[ci, :, w]
-                t["up_fraction"] = self.n_up[ci, :, w] / (k + 1)
-                rows.append(t)
-        return np.concatenate(rows) if rows else np.zeros(0, WAITS_DTYPE)
-
-
-class Forecaster:
-    """Exact forward waits at W = dt by running the core engine ahead of sim time.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Its own instance (the engine objects keep buffers).
-
-    Notes
-    -----
-    Each epoch is computed once (positions in the batch's 64-epoch blocks,
-    :class:`LinkService` edges, instantaneous metrics from a
-    :class:`WindowForest` with the single window n = 1); the up epochs of each
-    series are kept in a queue, so a forecast costs O(1) amortised.
-    """
-
-    def __init__(self, scenario):
-        self.scenario = scenario
-        self.n_epochs = scenario.n_epochs
-        self.link = LinkService.from_scenario(scenario)
-        self.forest = WindowForest(scenario.n_stations, scenario.station_cities, [1],
-                                   scenario.thresholds, scenario.n_epochs)
-        self.need = np.stack([self.forest.need_pairs, self.forest.need_lcc])
-        self._block = (-1, -1)
-        self._pos = None
-        self.reset()
-
-    def reset(self):
-        self.forest.reset()
-        self._ups = [[collections.deque() for _ in range(self.need.shape[1])] for _ in range(2)]
-
-    @property
-    def computed(self):
-        """Number of epochs computed (0..computed-1)."""
-        return self.forest.next_epoch
-
-    def _positions(self, k):
-        k0 = (k // BATCH_BLOCK_EPOCHS) * BATCH_BLOCK_EPOCHS
-        if self._block[0] != k0:
-            self._pos = self.scenario.satellite_ecef_m(k0, min(self.n_epochs, k0 + BATCH_BLOCK_EPOCHS))
-            self._block = (k0, 0)
-        return self._pos[k - k0]
-
-    def advance_to(self, last):
-        """Compute every epoch up to ``last`` (clipped at the trace end)."""
-        last = min(int(last), self.n_epochs - 1)
-        while self.forest.next_epoch <= last:
-            e = self.forest.next_epoch
-            edges = self.link.edges(self._positions(e))
-            pairs, lcc = self.forest.push(edges.a, edges.b)
-            for ci, value in ((0, pairs), (1, lcc)):
-                for ti in np.flatnonzero(value >= self.need[ci]):
-                    self._ups[ci][ti].append(e)
-
-    def waits_s(self, k, lookahead_n):
-        """(2, T) forward waits W_k in seconds from epoch k (see module docstring)."""
-        self.advance_to(k + lookahead_n)
-        out = np.empty(self.need.shape, np.float64)
-        horizon_known = self.forest.next_epoch >= self.n_epochs
-        for ci in range(2):
-            for ti, q in enumerate(self._ups[ci]):
-                while q and q[0] < k:
-                    q.popleft()
-                if q and q[0] - k <= lookahead_n:
-                    out[ci, ti] = (q[0] - k) * self.scenario.step_s
-                else:
-                    out[ci, ti] = math.inf if horizon_known and not q else math.nan
-        return out
 
 
 class ControllerNode(Node):
@@ -248,14 +104,12 @@ class ControllerNode(Node):
         self.sim = SimTime.from_config(self.cfg)
         self.n_epochs = self.scenario.n_epochs
         self.step_s = self.scenario.step_s
-        self.thresholds = np.asarray(self.scenario.thresholds, np.float64)
-        self.windows_n = np.asarray(sorted(self.scenario.windows_n), np.int64)
-        self.window_s = self.windows_n * self.step_s
+        self.collector = TraceCollector(self.scenario)
+        self.thresholds = self.collector.thresholds
+        self.window_s = self.collector.window_s
         self.criteria = self.cfg["analysis"]["criteria"]
         self._metrics_dtype = metrics_dtype(self.thresholds, self.criteria)
         self.forecaster = Forecaster(self.scenario) if self.get_parameter("forecast").value else None
-        self._need = WindowForest(self.scenario.n_stations, self.scenario.station_cities, [1],
-                                  self.thresholds, 1) if self.forecaster is None else self.forecaster.forest
         self.paused = bool(self.get_parameter("start_paused").value)
         self.done = Future()
         self.summary = None
@@ -294,24 +148,9 @@ class ControllerNode(Node):
         return None
 
     def _start_run(self):
-        K, n_w, n_t = self.n_epochs, len(self.windows_n), len(self.thresholds)
         self.k_pub = -1
         self._t_pub = 0.0
-        self.got_metrics = np.zeros(K, bool)
-        self.n_metrics = 0
-        self.lcc_frac = np.zeros(K)
-        self.city_frac = np.zeros(K)
-        self.S = np.zeros(K)
-        self.E = np.zeros(K)
-        self.n_edges = np.zeros(K, np.int64)
-        self.held = np.zeros(K, bool)
-        self.win_pairs = np.zeros((n_w, K), np.int64)
-        self.win_lcc = np.zeros((n_w, K), np.int64)
-        self.got_win = np.zeros((n_w, K), bool)
-        self.accum = np.full((2 * n_t, K), -1, np.int64)
-        self.got_acc = np.zeros((2 * n_t, K), bool)
-        self._win_next = np.zeros(n_w, np.int64)
-        self.tracker = WaitTracker(np.stack([self._need.need_pairs, self._need.need_lcc]), n_w, self.step_s)
+        self.collector.reset()
         if self.forecaster is not None:
             self.forecaster.reset()
         self.resends = 0
@@ -335,7 +174,21 @@ class ControllerNode(Node):
     @property
     def epochs_done(self):
         """Epochs whose metrics arrived (for progress bars)."""
-        return self.n_metrics
+        return self.collector.n_metrics
+
+    @property
+    def n_metrics(self):
+        return self.collector.n_metrics
+
+    @property
+    def got_metrics(self):
+        """(K,) bool: the metrics of epoch k arrived."""
+        return self.collector.got_metrics
+
+    @property
+    def held(self):
+        """(K,) bool: epoch k was held upstream (a dropped epoch, realtime mode)."""
+        return self.collector.held
 
     # ------------------------------------------------------------------ clock
 
@@ -448,15 +301,7 @@ class ControllerNode(Node):
         k = int(r["k"])
         if k >= self.n_epochs or self._resetting:
             return
-        if not self.got_metrics[k]:
-            self.got_metrics[k] = True
-            self.n_metrics += 1
-            self.lcc_frac[k] = r["lcc_frac"]
-            self.city_frac[k] = r["city_frac"]
-            self.S[k] = r["S"]
-            self.E[k] = r["E"]
-            self.n_edges[k] = r["n_edges"]
-            self.held[k] = bool(r["held"])
+        if self.collector.add_metrics(k, r["lcc_frac"], r["city_frac"], r["S"], r["E"], r["n_edges"], r["held"]):
             self._t_last_metrics = time.monotonic()
             if self._t_first_metrics is None:
                 self._t_first_metrics = self._t_last_metrics
@@ -468,59 +313,46 @@ class ControllerNode(Node):
         rows = self._decode(msg, WINDOW_DTYPE, "windows")
         if rows is None or self._resetting or not rows.shape[0]:
             return
-        w = np.searchsorted(self.window_s, rows["window_s"])
-        k = rows["k"].astype(np.int64)
-        ok = (w < len(self.window_s)) & (k < self.n_epochs)
-        ok[ok] &= self.window_s[w[ok]] == rows["window_s"][ok]
-        if not ok.all():
+        if self.collector.add_windows(rows["window_s"], rows["k"], rows["city_pairs"], rows["lcc_size"]):
             self.rejected += 1
             self.get_logger().error("windows rows with an unknown window or epoch ignored", throttle_duration_sec=5.0)
-        w, k, rows = w[ok], k[ok], rows[ok]
-        self.win_pairs[w, k] = rows["city_pairs"]
-        self.win_lcc[w, k] = rows["lcc_size"]
-        self.got_win[w, k] = True
-        for wi in np.unique(w):
-            p = int(self._win_next[wi])
-            while p < self.n_epochs and self.got_win[wi, p]:
-                self.tracker.update(wi, p, self.win_pairs[wi, p], self.win_lcc[wi, p])
-                p += 1
-            self._win_next[wi] = p
-        self._waits_pub.publish(to_cloud(self.tracker.table(self.thresholds, self.window_s, self.criteria),
-                                         msg.header.stamp))
+        self._waits_pub.publish(to_cloud(self._waits_table(), msg.header.stamp))
         self._check_finish()
+
+    def _waits_table(self):
+        """The ``waits`` rows of the windows that have a value (criteria x windows x thresholds)."""
+        state = self.collector.tracker.state()
+        rows = []
+        for c in self.criteria:
+            ci = CRITERION_CODE[c]
+            for w, ws in enumerate(self.window_s):
+                if state["k"][w] < 0:
+                    continue
+                t = np.empty(len(self.thresholds), WAITS_DTYPE)
+                t["criterion"] = ci
+                t["threshold"] = self.thresholds
+                t["window_s"] = ws
+                t["k"] = state["k"][w]
+                for name in ("up", "open_down_s", "last_down_s", "mean_wait_s", "n_down_runs", "up_fraction"):
+                    t[name] = state[name][ci, :, w]
+                rows.append(t)
+        return np.concatenate(rows) if rows else np.zeros(0, WAITS_DTYPE)
 
     def _on_accumulation(self, msg):
         rows = self._decode(msg, ACCUMULATION_DTYPE, "accumulation")
         if rows is None or self._resetting or not rows.shape[0]:
             return
-        n_t = len(self.thresholds)
-        ti = np.searchsorted(self.thresholds, rows["threshold"])
-        k = rows["k"].astype(np.int64)
-        ok = (ti < n_t) & (k < self.n_epochs) & (rows["criterion"] < len(CRITERIA))
-        ok[ok] &= self.thresholds[ti[ok]] == rows["threshold"][ok]
-        if not ok.all():
+        if self.collector.add_accumulation(rows["criterion"], rows["threshold"], rows["k"],
+                                           rows["accumulation_epochs"]):
             self.rejected += 1
             self.get_logger().error("accumulation rows with an unknown threshold or epoch ignored",
                                     throttle_duration_sec=5.0)
-        r = rows["criterion"][ok].astype(np.int64) * n_t + ti[ok]
-        self.accum[r, k[ok]] = rows["accumulation_epochs"][ok]
-        self.got_acc[r, k[ok]] = True
         self._check_finish()
-
-    def trace(self):
-        """The :class:`Trace` rebuilt from the received rows."""
-        need = self._need
-        return Trace(step_s=self.step_s, n_stations=self.scenario.n_stations, total_pairs=need.total_pairs,
-                     windows_n=self.windows_n.copy(), thresholds=self.thresholds.copy(),
-                     lcc_frac=self.lcc_frac.copy(), city_frac=self.city_frac.copy(), S=self.S.copy(),
-                     E=self.E.copy(), n_edges=self.n_edges.copy(), win_pairs=self.win_pairs.copy(),
-                     win_lcc=self.win_lcc.copy(), accum=self.accum.copy(), need_pairs=need.need_pairs.copy(),
-                     need_lcc=need.need_lcc.copy())
 
     def _check_finish(self):
         if self.finished or self.n_metrics < self.n_epochs:
             return
-        if not (self.got_win.all() and self.got_acc.all()):
+        if not self.collector.rows_complete:
             if time.monotonic() - self._t_last_metrics > self.get_parameter("finish_timeout_s").value:
                 self.finished = True
                 reason = "window or accumulation rows missing after the last epoch"
@@ -534,11 +366,8 @@ class ControllerNode(Node):
         self._ensure_run_dir()
         wall_s = time.perf_counter() - self._wall0
         steady_s = self._t_last_metrics - self._t_first_metrics
-        trace = self.trace()
-        sc = self.scenario
-        counts = {"n_satellites": sc.n_satellites, "n_stations": sc.n_stations,
-                  "n_cities": sc.n_cities, "period_s": sc.constellation.primary_period_s}
-        summary = summarize(trace, self.cfg, counts, timing=None)
+        result = RunResult.from_trace(self.scenario, self.collector.trace())
+        summary = result.summary
         summary["timing"] = {"front_end": f"twin/{self.mode}", "wall_s": round(wall_s, 4),
                              "epochs_per_s": round(self.n_epochs / max(wall_s, 1e-9), 4),
                              "steady_epochs_per_s": round((self.n_epochs - 1) / max(steady_s, 1e-9), 4),
@@ -546,7 +375,7 @@ class ControllerNode(Node):
                              "clock_skips": int(self.clock_skips)}
         self.summary = summary
         if self._run_dir is not None:
-            write_epochs_parquet(trace, self._run_dir.path / "epochs.parquet")
+            write_epochs_parquet(result.trace, self._run_dir.path / "epochs.parquet")
             self._run_dir.write_summary(summary)
             self._run_dir.finish()
             self.get_logger().info(f"run complete: {self._run_dir.path}/summary.json")

@@ -7,7 +7,8 @@ message on the epoch grid, the positions of epoch k from
 plane, slot) stamped with the epoch's sim time.
 
 Positions are propagated in blocks of ``block_epochs`` aligned exactly as
-the batch engine's (``run_trace`` blocks of 64), so both front-ends feed the
+the batch engine's (``run_trace`` blocks of
+:data:`~satqnet_core.engine.BATCH_BLOCK_EPOCHS`), so both front-ends feed the
 link model bit-identical coordinates; the block is cached, so a resent clock
 costs no propagation.
 """
@@ -17,14 +18,13 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 
+from satqnet_core.engine import BATCH_BLOCK_EPOCHS
 from satqnet_core.scenario import Scenario
 
 from . import common
 from .messages import SATELLITE_DTYPE, MessageError, SimTime, to_cloud
 
 __all__ = ["OrbitNode", "main"]
-
-BATCH_BLOCK_EPOCHS = 64  # engine.run_trace's default block
 
 
 class OrbitNode(Node):
@@ -41,7 +41,7 @@ class OrbitNode(Node):
         super().__init__("orbit_node", **kwargs)
         common.declare_config_parameters(self)
         self.declare_parameter("block_epochs", BATCH_BLOCK_EPOCHS, common.int_range(
-            1, 4096, "epochs propagated per vectorised call; 64 matches `satqnet run` bit for bit"))
+            1, 4096, f"epochs propagated per vectorised call; {BATCH_BLOCK_EPOCHS} matches `satqnet run` bit for bit"))
         self.add_on_set_parameters_callback(
             lambda params: common.refuse_config_changes(params, self._check_param))
 
