@@ -118,7 +118,7 @@ def test_run_config_is_the_run_directory_content(run_dir):
     s = json.loads((run_dir / "summary.json").read_text())
     timing = s.pop("timing")
     assert result.summary == s
-    assert set(result.timing) == set(timing)  # the CLI reports the same stages
+    assert set(result.timing) | {"epochs_per_s"} == set(timing)  # the CLI adds the engine's rate
     assert result.scenario.counts() == {"n_satellites": 360, "n_stations": result.scenario.n_stations,
                                         "n_cities": 120,
                                         "period_s": result.scenario.constellation.primary_period_s}

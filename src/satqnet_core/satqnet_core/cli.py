@@ -138,6 +138,7 @@ def cmd_run(args):
     bar.close()
     trace, summary = result.trace, result.summary
     timing = dict(result.timing, scenario_s=t_build)
+    timing["epochs_per_s"] = scenario.n_epochs / max(timing["total_s"], 1e-9)
     write_epochs_parquet(trace, run_dir.path / "epochs.parquet")
     if not args.no_plots:
         write_run_plots(run_dir.path, trace, scenario, summary)

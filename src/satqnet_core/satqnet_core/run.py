@@ -65,8 +65,8 @@ def run_config(cfg, progress=None, scenario=None, link=None):
     RunResult
         ``timing``: ``setup_s``, ``engine_s``, ``total_s`` and
         ``fast_orbit`` of ``run_trace``, ``scenario_s`` (only when the
-        scenario is built here), ``epochs_per_s`` (engine), ``statistics_s``
-        and ``wall_s`` (this call).
+        scenario is built here), ``statistics_s`` and ``wall_s`` (this
+        call).
     """
     t0 = time.perf_counter()
     timing = {}
@@ -76,6 +76,5 @@ def run_config(cfg, progress=None, scenario=None, link=None):
     trace = run_trace(scenario, progress=progress, link=link)
     result = RunResult.from_trace(scenario, trace)
     engine = {k: float(v) for k, v in trace.timing.items()}
-    engine["epochs_per_s"] = scenario.n_epochs / max(engine["total_s"], 1e-9)
     result.timing = {**engine, **timing, **result.timing, "wall_s": time.perf_counter() - t0}
     return result
