@@ -64,23 +64,10 @@ def run_config(cfg):
         ``summary`` (:func:`~satqnet_core.results.summarize`, NaN/inf as
         None) and ``timing`` (wall-clock seconds per stage).
     """
-    from ..engine import run_trace
-    from ..results import summarize
-    from ..scenario import Scenario
+    from ..run import run_config as run_one
 
-    t0 = time.perf_counter()
-    scenario = Scenario.from_config(cfg)
-    t_build = time.perf_counter() - t0
-    trace = run_trace(scenario)
-    counts = {"n_satellites": scenario.n_satellites, "n_stations": scenario.n_stations,
-              "n_cities": scenario.n_cities, "period_s": scenario.constellation.primary_period_s}
-    t1 = time.perf_counter()
-    summary = summarize(trace, cfg, counts)
-    timing = {k: float(v) for k, v in trace.timing.items()}
-    timing["scenario_s"] = t_build
-    timing["statistics_s"] = time.perf_counter() - t1
-    timing["wall_s"] = time.perf_counter() - t0
-    return {"summary": summary, "timing": timing}
+    result = run_one(cfg)
+    return {"summary": result.summary, "timing": result.timing}
 
 
 def _task(cfg, cities_bytes):
