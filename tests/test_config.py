@@ -61,7 +61,7 @@ def test_explicit_shells_replace_the_shorthand(tmp_path):
 
 
 BAD = [
-    ("constellation.altitude_km=-5", "constellation.altitude_km", "> 0"),
+    ("constellation.altitude_km=-5", "constellation.altitude_km", "[100, 100000]"),
     ("constellation.primary_inclination_deg=190", "constellation.primary_inclination_deg", "[0, 180]"),
     ("constellation.polar_fraction=1.5", "constellation.polar_fraction", "[0, 1]"),
     ("constellation.planes=0", "constellation.planes", ">= 1"),

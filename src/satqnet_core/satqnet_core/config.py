@@ -10,7 +10,6 @@ the value and what is allowed, before any work starts.
 import copy
 import hashlib
 import json
-import math
 import os
 import re
 from datetime import datetime
@@ -18,8 +17,8 @@ from pathlib import Path
 
 import yaml
 
+from . import schema
 from .errors import ConfigError
-from .link import LINK_DEFAULTS
 
 __all__ = [
     "DEFAULTS",
@@ -28,6 +27,9 @@ __all__ = [
     "default_config_path",
     "find_data_file",
     "load_config",
+    "parse_yaml",
+    "parse_value",
+    "read_text",
     "read_yaml_mapping",
     "resolve_config",
     "apply_overrides",
@@ -40,51 +42,11 @@ __all__ = [
 
 DEFAULT_CONFIG_NAME = "baseline.yaml"
 
-# MODEL.md section 11; `shells` (explicit list) replaces the ADS shorthand.
-DEFAULTS = {
-    "time": {"start_utc": "2026-01-01T00:00:00Z", "step_s": 1.0, "horizon_s": 14400.0},
-    "constellation": {
-        "altitude_km": 550.0,
-        "planes": 120,
-        "sats_per_plane": 21,
-        "polar_fraction": 0.1,
-        "primary_inclination_deg": 53.0,
-        "polar_inclination_deg": 98.0,
-        "raan_span_deg": 360.0,
-        "phasing": 0,
-        "shells": None,
-        "j2_secular": False,
-    },
-    "ground": {
-        "alpha": 0.8,
-        "d_eq_km": 400.0,
-        "row_spacing_deg": 3.6,
-        "min_spacing_km": 50.0,
-        "land": "snap",
-        "snap_radius_km": 100.0,
-        "regions": None,
-    },
-    "traffic": {"cities": "config/traffic_matrix.csv"},
-    "link": dict(LINK_DEFAULTS),
-    "service": {"policy": "mpc", "terminals": 7, "neighborhood": "satellite_nearest"},
-    "analysis": {
-        "thresholds": [0.5, 0.6, 0.7, 0.8, 0.9, 1.0],
-        "windows_s": [1, 10, 60, 3600, 14400],
-        "criteria": ["city", "lcc"],
-        "tau_method": "ips",
-        "phase_bins": 12,
-    },
-}
+# MODEL.md section 11, from the schema (satqnet_core/schema.py); `shells`
+# (explicit list) replaces the ADS shorthand.
+DEFAULTS = schema.defaults()
 
-SHELL_DEFAULTS = {
-    "altitude_km": None,
-    "inclination_deg": None,
-    "planes": None,
-    "sats_per_plane": None,
-    "raan_span_deg": 360.0,
-    "raan0_deg": 0.0,
-    "phasing": 0,
-}
+SHELL_DEFAULTS = {f.name: f.default for f in schema.SHELL_FIELDS}
 
 
 # --------------------------------------------------------------------------
@@ -150,21 +112,135 @@ def find_data_file(name, base_dirs=()):
 
 
 # --------------------------------------------------------------------------
-# Overrides
+# Reading YAML: exponent spellings, duplicate keys, depth, encoding
 
 
-def _parse_value(text):
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e-9``, ``1e9`` and ``.5e3`` as floats.
+
+    YAML 1.1 (PyYAML) wants a dot and a signed exponent (``1.0e+9``); YAML 1.2
+    and JSON (what the ROS nodes pass) do not. The spelling now means the same
+    number in a config file, a ``--set`` value and a ROS parameter.
+    """
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+# Nesting beyond this is no config (the deepest key is a region box, 3 levels);
+# the limit keeps PyYAML's recursive composer far from Python's stack limit.
+_MAX_YAML_DEPTH = 64
+
+
+def _check_nodes(root, source):
+    """Refuse duplicate mapping keys (naming the key path and both lines) and deep nesting."""
+    stack = [(root, "", 1)]
+    while stack:
+        node, path, depth = stack.pop()
+        if depth > _MAX_YAML_DEPTH:
+            raise ConfigError(path or source, f"line {node.start_mark.line + 1} of {source}",
+                              f"YAML nested at most {_MAX_YAML_DEPTH} levels")
+        if isinstance(node, yaml.MappingNode):
+            seen = {}
+            for key_node, value_node in node.value:
+                if isinstance(key_node, yaml.ScalarNode):
+                    if key_node.tag == "tag:yaml.org,2002:merge":
+                        continue
+                    ident = (key_node.tag, key_node.value)
+                    name = f"{path}.{key_node.value}" if path else str(key_node.value)
+                    line = key_node.start_mark.line + 1
+                    if ident in seen:
+                        raise ConfigError(name, f"repeated on line {line} of {source}",
+                                          f"each key once in a mapping (first given on line {seen[ident]})")
+                    seen[ident] = line
+                else:
+                    name = f"{path}.?" if path else "?"
+                stack.append((key_node, name, depth + 1))
+                stack.append((value_node, name, depth + 1))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                stack.append((item, f"{path}[{i}]", depth + 1))
+
+
+def parse_yaml(text, source):
+    """Parse YAML text with the rules above; ``source`` names it in messages.
+
+    Raises
+    ------
+    ConfigError
+        For a duplicate key (naming it and its lines), nesting deeper than
+        64 levels; a YAML syntax error is left to the caller as ``yaml.YAMLError``.
+    """
+    loader = _Loader(text)
     try:
-        return yaml.safe_load(text)
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_nodes(node, source)
+        return loader.construct_document(node)
+    except RecursionError:
+        raise ConfigError(source, "deeply nested YAML", f"YAML nested at most {_MAX_YAML_DEPTH} levels") from None
+    finally:
+        loader.dispose()
+
+
+def parse_value(text, source="--set"):
+    """A ``--set`` value (or a sweep ``set:`` value) parsed as YAML; invalid YAML stays a string."""
+    try:
+        return parse_yaml(text, source)
     except yaml.YAMLError:
         return text
 
 
+def read_text(path, key):
+    """A UTF-8 text file's content (a BOM is dropped), or a ConfigError naming ``key``."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ConfigError(key, str(path), f"a readable file ({exc.strerror or exc.__class__.__name__})") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(key, str(path), f"a UTF-8 text file (byte 0x{data[exc.start]:02x} "
+                          f"at offset {exc.start} is not UTF-8)") from None
+
+
+def read_yaml_mapping(path, key, mapping_text="a YAML mapping"):
+    """Parse a YAML file that must hold a mapping (an empty file is ``{}``).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``key`` and the path, for a file that is not UTF-8, invalid
+        YAML (with its line), a duplicate key, or a non-mapping.
+    """
+    text = read_text(path, key)
+    try:
+        data = parse_yaml(text, Path(path).name)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = " ".join(str(getattr(exc, "problem", None) or exc.__class__.__name__).split())
+        raise ConfigError(key, str(path), f"valid YAML ({where}{problem})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(key, str(path), mapping_text)
+    return data
+
+
+# --------------------------------------------------------------------------
+# Overrides
+
+
 def apply_overrides(cfg, overrides):
-    """Apply ``a.b=value`` overrides (value parsed as YAML) to a nested dict.
+    """Apply ``section.key=value`` overrides (value parsed as YAML) to a nested dict.
 
     Unknown sections or keys are caught later by validation; the key path
-    must have the form ``section.key``.
+    must have the form ``section.key`` (no config key nests deeper).
     """
     cfg = copy.deepcopy(cfg)
     for item in overrides or ():
@@ -173,66 +249,19 @@ def apply_overrides(cfg, overrides):
         key, text = item.split("=", 1)
         key = key.strip()
         parts = key.split(".")
-        if len(parts) < 2 or any(not p for p in parts):
-            raise ConfigError("--set", item, "a dotted key such as time.horizon_s=600")
-        node = cfg
-        for p in parts[:-1]:
-            if node.get(p) is None:
-                node[p] = {}
-            if not isinstance(node[p], dict):
-                raise ConfigError(key, item, "a key path inside a mapping")
-            node = node[p]
-        node[parts[-1]] = _parse_value(text)
+        if len(parts) != 2 or any(not p for p in parts):
+            raise ConfigError("--set", item, "section.key=value, such as time.horizon_s=600")
+        sect, name = parts
+        if cfg.get(sect) is None:
+            cfg[sect] = {}
+        if not isinstance(cfg[sect], dict):
+            raise ConfigError(sect, cfg[sect], "a mapping of keys")
+        cfg[sect][name] = parse_value(text, f"--set {key}")
     return cfg
 
 
 # --------------------------------------------------------------------------
-# Validation helpers
-
-
-_EXP_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
-
-
-def _num(cfg, sect, key, lo=None, hi=None, lo_open=False, hi_open=False, integer=False):
-    v = cfg[sect][key]
-    name = f"{sect}.{key}"
-    rng = _range_text(lo, hi, lo_open, hi_open, integer)
-    if isinstance(v, str) and _EXP_NUMBER.fullmatch(v.strip()):
-        v = float(v)  # PyYAML (YAML 1.1) reads 1.0e8 without a sign as a string
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ConfigError(name, v, rng)
-    if integer:
-        if isinstance(v, float) and not v.is_integer():
-            raise ConfigError(name, v, rng)
-        v = int(v)
-    else:
-        v = float(v)
-        if not math.isfinite(v):
-            raise ConfigError(name, v, rng)
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ConfigError(name, v, rng)
-    if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise ConfigError(name, v, rng)
-    cfg[sect][key] = v
-    return v
-
-
-def _range_text(lo, hi, lo_open, hi_open, integer):
-    kind = "an integer" if integer else "a number"
-    if lo is not None and hi is not None:
-        return f"{kind} in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-    if lo is not None:
-        return f"{kind} {'>' if lo_open else '>='} {lo:g}"
-    if hi is not None:
-        return f"{kind} {'<' if hi_open else '<='} {hi:g}"
-    return kind
-
-
-def _choice(cfg, sect, key, choices):
-    v = cfg[sect][key]
-    if v not in choices:
-        raise ConfigError(f"{sect}.{key}", v, " | ".join(choices))
-    return v
+# Validation
 
 
 def _check_keys(cfg, defaults, prefix=""):
@@ -259,22 +288,82 @@ def _validate_shell(i, shell):
     _check_keys(shell, SHELL_DEFAULTS, prefix + ".")
     s = dict(SHELL_DEFAULTS)
     s.update(shell)
-    tmp = {prefix: s}
-    for key in ("altitude_km", "inclination_deg", "planes", "sats_per_plane"):
-        if s[key] is None:
-            raise ConfigError(f"{prefix}.{key}", None, "a value (required)")
-    _num(tmp, prefix, "altitude_km", 0, None, lo_open=True)
-    _num(tmp, prefix, "inclination_deg", 0, 180)
-    _num(tmp, prefix, "planes", 1, None, integer=True)
-    _num(tmp, prefix, "sats_per_plane", 1, None, integer=True)
-    _num(tmp, prefix, "raan_span_deg", 0, 360, lo_open=True)
-    _num(tmp, prefix, "raan0_deg", -360, 360)
-    _num(tmp, prefix, "phasing", 0, max(0, s["planes"] - 1), integer=True)
-    return tmp[prefix]
+    for f in schema.SHELL_FIELDS:
+        if s[f.name] is None:
+            raise ConfigError(f"{prefix}.{f.name}", None, "a value (required)")
+        bounds = {"hi": max(0, s["planes"] - 1)} if f.name == "phasing" else {}
+        s[f.name] = f.check(s[f.name], f"{prefix}.{f.name}", **bounds)
+    return s
+
+
+def _check_instant(f, value):
+    try:
+        t0 = str(value).replace("Z", "+00:00")
+        dt0 = datetime.fromisoformat(t0)
+        if dt0.tzinfo is None:
+            raise ValueError
+    except (ValueError, TypeError, OverflowError):
+        raise ConfigError(f.key, value, f.allowed) from None
+    return str(value)
+
+
+def _check_field(cfg, f, base_dirs):
+    """Check one key of the merged config in place (cross-key rules included)."""
+    sect = cfg[f.section]
+    v = sect[f.name]
+    if f.kind == "instant":
+        sect[f.name] = _check_instant(f, v)
+    elif f.kind == "path":
+        if not isinstance(v, str) or not v or "\x00" in v:
+            raise ConfigError(f.key, v, f.allowed)
+        try:
+            found = find_data_file(v, base_dirs).is_file()
+        except OSError:  # a name too long for the file system, ...
+            found = False
+        if not found:
+            raise ConfigError(f.key, v, "an existing CSV file (name,country,lat,lon,group)")
+        sect[f.name + "_path"] = str(find_data_file(v, base_dirs))
+    elif f.key == "time.horizon_s":
+        step = cfg["time"]["step_s"]
+        horizon = f.check(v)
+        k = horizon / step
+        if abs(k - round(k)) > 1e-9 or round(k) < 1:
+            raise ConfigError(f.key, horizon, f"a positive multiple of time.step_s = {step:g}, <= {f.hi:g}")
+        sect[f.name] = horizon
+    elif f.key == "constellation.phasing":
+        sect[f.name] = f.check(v, hi=max(0, sect["planes"] - 1))
+    elif f.key == "analysis.windows_s":
+        step, horizon = cfg["time"]["step_s"], cfg["time"]["horizon_s"]
+        rule = f"a positive multiple of time.step_s = {step:g}, <= time.horizon_s = {horizon:g}"
+        if isinstance(v, (str, bytes, dict)) or not hasattr(v, "__len__") or len(v) == 0:
+            raise ConfigError(f.key, v, "a non-empty list, each " + rule)
+        clean = []
+        for i, w in enumerate(v):
+            w = schema.check_number(f"{f.key}[{i}]", w, 0.0, horizon + 1e-9, lo_open=True, text=rule)
+            n = w / step
+            if abs(n - round(n)) > 1e-9:
+                raise ConfigError(f"{f.key}[{i}]", w, rule)
+            clean.append(w)
+        sect[f.name] = sorted(set(clean))
+    elif f.key == "analysis.thresholds":
+        sect[f.name] = sorted(set(f.check(v)))
+    elif f.kind == "regions":
+        sect[f.name] = f.check(v) if v is not None else None
+    else:
+        sect[f.name] = f.check(v)
+
+
+_SHORTHAND = ("altitude_km", "planes", "sats_per_plane", "polar_fraction",
+              "primary_inclination_deg", "polar_inclination_deg", "raan_span_deg", "phasing")
 
 
 def resolve_config(user_cfg, base_dirs=()):
     """Merge a user config onto :data:`DEFAULTS` and validate every key.
+
+    Every key is checked against its :mod:`~satqnet_core.schema` field, in
+    schema order; cross-key rules (horizon and windows multiples of the step,
+    phasing below the plane count, shells replacing the shorthand) follow
+    the key they constrain.
 
     Parameters
     ----------
@@ -308,143 +397,27 @@ def resolve_config(user_cfg, base_dirs=()):
         _check_keys(val, allowed, sect + ".")
     cfg = _merge(DEFAULTS, {k: v for k, v in user_cfg.items() if v is not None})
 
-    # time
-    try:
-        t0 = str(cfg["time"]["start_utc"]).replace("Z", "+00:00")
-        dt0 = datetime.fromisoformat(t0)
-        if dt0.tzinfo is None:
-            raise ValueError
-    except (ValueError, TypeError):
-        raise ConfigError("time.start_utc", cfg["time"]["start_utc"],
-                          'an ISO 8601 UTC instant such as "2026-01-01T00:00:00Z"') from None
-    cfg["time"]["start_utc"] = str(cfg["time"]["start_utc"])
-    step = _num(cfg, "time", "step_s", 0, None, lo_open=True)
-    horizon = _num(cfg, "time", "horizon_s", 0, None, lo_open=True)
-    k = horizon / step
-    if abs(k - round(k)) > 1e-9 or round(k) < 1:
-        raise ConfigError("time.horizon_s", horizon, f"a positive multiple of time.step_s = {step:g}")
-
-    # constellation
     c = cfg["constellation"]
-    if not isinstance(c["j2_secular"], bool):
-        raise ConfigError("constellation.j2_secular", c["j2_secular"], "true | false")
-    if c["shells"] is not None:
-        if not isinstance(c["shells"], list) or not c["shells"]:
-            raise ConfigError("constellation.shells", c["shells"], "a non-empty list of shells")
-        c["shells"] = [_validate_shell(i, s) for i, s in enumerate(c["shells"])]
-        for key in ("altitude_km", "planes", "sats_per_plane", "polar_fraction",
-                    "primary_inclination_deg", "polar_inclination_deg", "raan_span_deg", "phasing"):
+    shells = c["shells"]
+    if shells is not None:
+        if isinstance(shells, (str, bytes, dict)) or not isinstance(shells, list) or not shells:
+            raise ConfigError("constellation.shells", shells, schema.field("constellation.shells").allowed)
+        for key in _SHORTHAND:
             if key in user_cfg.get("constellation", {}):
                 raise ConfigError(f"constellation.{key}", c[key],
                                   "unset when constellation.shells is given (the list replaces the shorthand)")
+    for f in schema.FIELDS:
+        if f.section == "constellation" and shells is not None and f.name in _SHORTHAND:
+            continue
+        if f.key == "constellation.shells":
+            if shells is not None:
+                c["shells"] = [_validate_shell(i, s) for i, s in enumerate(shells)]
+            continue
+        _check_field(cfg, f, base_dirs)
+    if shells is not None:
+        for key in _SHORTHAND:
             c.pop(key)
-    else:
-        _num(cfg, "constellation", "altitude_km", 0, None, lo_open=True)
-        _num(cfg, "constellation", "planes", 1, None, integer=True)
-        _num(cfg, "constellation", "sats_per_plane", 1, None, integer=True)
-        _num(cfg, "constellation", "polar_fraction", 0, 1)
-        _num(cfg, "constellation", "primary_inclination_deg", 0, 180)
-        _num(cfg, "constellation", "polar_inclination_deg", 0, 180)
-        _num(cfg, "constellation", "raan_span_deg", 0, 360, lo_open=True)
-        _num(cfg, "constellation", "phasing", 0, max(0, c["planes"] - 1), integer=True)
-
-    # ground
-    _num(cfg, "ground", "alpha", -1, 2)
-    _num(cfg, "ground", "d_eq_km", 0, None, lo_open=True)
-    _num(cfg, "ground", "row_spacing_deg", 0, 90, lo_open=True)
-    _num(cfg, "ground", "min_spacing_km", 0, None)
-    _choice(cfg, "ground", "land", ("snap", "none"))
-    _num(cfg, "ground", "snap_radius_km", 0, None)
-    regions = cfg["ground"]["regions"]
-    if regions is not None:
-        if not isinstance(regions, list) or not regions:
-            raise ConfigError("ground.regions", regions, "null or a list of [lat_min, lat_max, lon_min, lon_max]")
-        out = []
-        for i, box in enumerate(regions):
-            name = f"ground.regions[{i}]"
-            ok = isinstance(box, (list, tuple)) and len(box) == 4 and all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) for x in box)
-            if not ok:
-                raise ConfigError(name, box, "[lat_min, lat_max, lon_min, lon_max] in degrees")
-            la0, la1, lo0, lo1 = (float(x) for x in box)
-            if not (-90 <= la0 < la1 <= 90) or not (-180 <= lo0 < lo1 <= 180):
-                raise ConfigError(name, box, "-90 <= lat_min < lat_max <= 90 and -180 <= lon_min < lon_max <= 180")
-            out.append([la0, la1, lo0, lo1])
-        cfg["ground"]["regions"] = out
-
-    # traffic
-    cities = cfg["traffic"]["cities"]
-    if not isinstance(cities, str) or not cities:
-        raise ConfigError("traffic.cities", cities, "a path to a CSV file with columns name,country,lat,lon,group")
-    path = find_data_file(cities, base_dirs)
-    if not path.is_file():
-        raise ConfigError("traffic.cities", cities, "an existing CSV file (name,country,lat,lon,group)")
-    cfg["traffic"]["cities_path"] = str(path)
-
-    # link
-    _num(cfg, "link", "aperture_radius_m", 0, None, lo_open=True)
-    _num(cfg, "link", "beam_waist_m", 0, None, lo_open=True)
-    _num(cfg, "link", "wavelength_nm", 0, None, lo_open=True)
-    _num(cfg, "link", "zenith_transmission", 0, 1, lo_open=True)
-    _num(cfg, "link", "source_rate_hz", 0, None, lo_open=True)
-    _num(cfg, "link", "min_rate_hz", 0, None)
-    _num(cfg, "link", "max_zenith_deg", 0, 90, lo_open=True, hi_open=True)
-
-    # service
-    _choice(cfg, "service", "policy", ("bpc", "mpc"))
-    _num(cfg, "service", "terminals", 2, None, integer=True)
-    _choice(cfg, "service", "neighborhood", ("satellite_nearest", "hub_nearest"))
-
-    # analysis
-    a = cfg["analysis"]
-    th = a["thresholds"]
-    if not isinstance(th, list) or not th:
-        raise ConfigError("analysis.thresholds", th, "a non-empty list of numbers in (0, 1]")
-    for i, v in enumerate(th):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v <= 1):
-            raise ConfigError(f"analysis.thresholds[{i}]", v, "a number in (0, 1]")
-    a["thresholds"] = sorted({float(v) for v in th})
-    ws = a["windows_s"]
-    if not isinstance(ws, list) or not ws:
-        raise ConfigError("analysis.windows_s", ws, "a non-empty list of multiples of time.step_s")
-    clean = []
-    for i, v in enumerate(ws):
-        name = f"analysis.windows_s[{i}]"
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
-            raise ConfigError(name, v, f"a positive multiple of time.step_s = {step:g}")
-        n = v / step
-        if abs(n - round(n)) > 1e-9:
-            raise ConfigError(name, v, f"a multiple of time.step_s = {step:g}")
-        if v > horizon + 1e-9:
-            raise ConfigError(name, v, f"<= time.horizon_s = {horizon:g}")
-        clean.append(float(v))
-    a["windows_s"] = sorted(set(clean))
-    crit = a["criteria"]
-    if not isinstance(crit, list) or not crit or any(c_ not in ("city", "lcc") for c_ in crit):
-        raise ConfigError("analysis.criteria", crit, "a non-empty list drawn from city, lcc")
-    a["criteria"] = [c_ for c_ in ("city", "lcc") if c_ in crit]
-    _choice(cfg, "analysis", "tau_method", ("ips", "geyer"))
-    _num(cfg, "analysis", "phase_bins", 1, None, integer=True)
     return cfg
-
-
-def read_yaml_mapping(path, key, mapping_text="a YAML mapping"):
-    """Parse a YAML file that must hold a mapping (an empty file is ``{}``).
-
-    Raises
-    ------
-    ConfigError
-        Naming ``key`` and the path, for invalid YAML or a non-mapping.
-    """
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(key, str(path), f"valid YAML ({exc.__class__.__name__})") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(key, str(path), mapping_text)
-    return data
 
 
 def load_config(path=None, overrides=()):
@@ -463,7 +436,11 @@ def load_config(path=None, overrides=()):
         The resolved config (see :func:`resolve_config`).
     """
     path = Path(path) if path is not None else default_config_path()
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError:  # a name too long for the file system, ...
+        found = False
+    if not found:
         raise ConfigError("--config", str(path), "an existing YAML file")
     user = read_yaml_mapping(path, "--config", "a YAML mapping of sections")
     user = apply_overrides(user, overrides)

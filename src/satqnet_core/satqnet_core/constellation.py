@@ -16,11 +16,11 @@ J3 terms), against 76-160 km for plain two-body motion.
 
 import dataclasses
 import math
-import numbers
 from collections.abc import Mapping
 
 import numpy as np
 
+from . import schema
 from .earth import MU_EARTH_M3_S2, OMEGA_EARTH_RAD_S, R_EARTH_M, eci_to_ecef
 from .errors import ConfigError
 
@@ -29,15 +29,8 @@ __all__ = ["J2_EARTH", "R_EQUATOR_J2_M", "Shell", "Constellation"]
 J2_EARTH = 1.08262668e-3  # EGM96 / WGS84 zonal J2, used only with j2_secular
 R_EQUATOR_J2_M = 6378.137e3  # WGS84 equatorial radius, the reference radius of J2
 
-_SHELL_FIELDS = (
-    "altitude_km",
-    "inclination_deg",
-    "planes",
-    "sats_per_plane",
-    "raan_span_deg",
-    "raan0_deg",
-    "phasing",
-)
+_SHELL_FIELDS = tuple(f.name for f in schema.SHELL_FIELDS)
+_SHELL_REQUIRED = tuple(f.name for f in schema.SHELL_FIELDS if f.default is None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,57 +88,12 @@ def _concat(parts, dtype):
     return np.concatenate(parts).astype(dtype) if parts else np.empty(0, dtype)
 
 
-def _is_int(x):
-    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
-
-
-def _is_real(x):
-    return (
-        isinstance(x, numbers.Real)
-        and not isinstance(x, bool)
-        and math.isfinite(float(x))
-    )
-
-
-def _check_positive(key, x):
-    if not (_is_real(x) and x > 0):
-        raise ConfigError(key, x, "a finite number > 0")
-
-
-def _check_count(key, x):
-    if not (_is_int(x) and x >= 1):
-        raise ConfigError(key, x, "an integer >= 1")
-
-
-def _check_inclination(key, x):
-    if not (_is_real(x) and 0.0 <= x <= 180.0):
-        raise ConfigError(key, x, "a number in [0, 180] degrees")
-
-
-def _check_span(key, x):
-    if not (_is_real(x) and 0.0 < x <= 360.0):
-        raise ConfigError(key, x, "a number in (0, 360] degrees")
-
-
-def _check_phasing(key, x, planes):
-    if not (_is_int(x) and 0 <= x <= planes - 1):
-        raise ConfigError(key, x, f"an integer in [0, {planes - 1}]")
-
-
-def _check_bool(key, x):
-    if not isinstance(x, (bool, np.bool_)):
-        raise ConfigError(key, x, "true or false")
-
-
 def _validate_shell(shell, prefix):
-    _check_positive(f"{prefix}.altitude_km", shell.altitude_km)
-    _check_inclination(f"{prefix}.inclination_deg", shell.inclination_deg)
-    _check_count(f"{prefix}.planes", shell.planes)
-    _check_count(f"{prefix}.sats_per_plane", shell.sats_per_plane)
-    _check_span(f"{prefix}.raan_span_deg", shell.raan_span_deg)
-    if not _is_real(shell.raan0_deg):
-        raise ConfigError(f"{prefix}.raan0_deg", shell.raan0_deg, "a finite number of degrees")
-    _check_phasing(f"{prefix}.phasing", shell.phasing, shell.planes)
+    """Check every field of a Shell against the schema (``satqnet_core.schema.SHELL_FIELDS``)."""
+    checked = {}
+    for f in schema.SHELL_FIELDS:  # planes comes before phasing, which it bounds
+        bounds = {"hi": max(0, checked["planes"] - 1)} if f.name == "phasing" else {}
+        checked[f.name] = f.check(getattr(shell, f.name), f"{prefix}.{f.name}", **bounds)
 
 
 def _as_shell(item, prefix):
@@ -155,7 +103,7 @@ def _as_shell(item, prefix):
         unknown = sorted(set(item) - set(_SHELL_FIELDS))
         if unknown:
             raise ConfigError(f"{prefix}.{unknown[0]}", item[unknown[0]], f"one of the keys {list(_SHELL_FIELDS)}")
-        for required in ("altitude_km", "inclination_deg", "planes", "sats_per_plane"):
+        for required in _SHELL_REQUIRED:
             if required not in item:
                 raise ConfigError(f"{prefix}.{required}", None, "a value (required key)")
         return Shell(**item)
@@ -267,7 +215,7 @@ class Constellation:
             out.append(sh)
         if not out:
             raise ConfigError("constellation.shells", list(shells), "a non-empty list of shells")
-        _check_bool("constellation.j2_secular", j2_secular)
+        j2_secular = schema.check("constellation.j2_secular", j2_secular)
         return cls(out, j2_secular=j2_secular)
 
     @classmethod
@@ -317,16 +265,15 @@ class Constellation:
         ConfigError
             Naming the ``constellation.<key>`` that is invalid.
         """
-        _check_positive("constellation.altitude_km", altitude_km)
-        _check_count("constellation.planes", planes)
-        _check_count("constellation.sats_per_plane", sats_per_plane)
-        if not (_is_real(polar_fraction) and 0.0 <= polar_fraction <= 1.0):
-            raise ConfigError("constellation.polar_fraction", polar_fraction, "a number in [0, 1]")
-        _check_inclination("constellation.primary_inclination_deg", primary_inclination_deg)
-        _check_inclination("constellation.polar_inclination_deg", polar_inclination_deg)
-        _check_span("constellation.raan_span_deg", raan_span_deg)
-        _check_phasing("constellation.phasing", phasing, planes)
-        _check_bool("constellation.j2_secular", j2_secular)
+        altitude_km = schema.check("constellation.altitude_km", altitude_km)
+        planes = schema.check("constellation.planes", planes)
+        sats_per_plane = schema.check("constellation.sats_per_plane", sats_per_plane)
+        polar_fraction = schema.check("constellation.polar_fraction", polar_fraction)
+        primary_inclination_deg = schema.check("constellation.primary_inclination_deg", primary_inclination_deg)
+        polar_inclination_deg = schema.check("constellation.polar_inclination_deg", polar_inclination_deg)
+        raan_span_deg = schema.check("constellation.raan_span_deg", raan_span_deg)
+        phasing = schema.check("constellation.phasing", phasing, hi=planes - 1)
+        j2_secular = schema.check("constellation.j2_secular", j2_secular)
 
         n_polar = int(math.floor(polar_fraction * planes + 0.5))
         n_primary = planes - n_polar

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import schema
 from .earth import R_EARTH_M, geodetic_to_ecef, great_circle_distance_m, unit_vectors
 from .errors import ConfigError
 
@@ -38,41 +39,19 @@ __all__ = [
     "LAND_MODES",
 ]
 
-LAND_MODES = ("snap", "none")
+LAND_MODES = schema.field("ground.land").choices
 
 _R_EARTH_KM = R_EARTH_M / 1000.0
 # Rows within this of +-90 deg are pole rows; absorbs 25 * 3.6 = 90 + ulp.
 _POLE_TOL_DEG = 1e-9
 
 
-def _number(key, value, lo=None, hi=None, lo_open=False):
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        value_ok = False
-    else:
-        value_ok = math.isfinite(float(value))
-    lo_txt = "" if lo is None else ("(" if lo_open else "[") + f"{lo:g}"
-    if lo is not None and hi is not None:
-        allowed = f"a number in {lo_txt}, {hi:g}]"
-    elif lo is not None:
-        allowed = f"a number {'>' if lo_open else '>='} {lo:g}"
-    else:
-        allowed = "a number"
-    if not value_ok:
-        raise ConfigError(key, value, allowed)
-    v = float(value)
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ConfigError(key, value, allowed)
-    if hi is not None and v > hi:
-        raise ConfigError(key, value, allowed)
-    return v
-
-
 def _validate_lattice_args(alpha, d_eq_km, row_spacing_deg, min_spacing_km):
     return (
-        _number("ground.alpha", alpha, -1.0, 2.0),
-        _number("ground.d_eq_km", d_eq_km, 0.0, lo_open=True),
-        _number("ground.row_spacing_deg", row_spacing_deg, 0.0, 90.0, lo_open=True),
-        _number("ground.min_spacing_km", min_spacing_km, 0.0),
+        schema.check("ground.alpha", alpha),
+        schema.check("ground.d_eq_km", d_eq_km),
+        schema.check("ground.row_spacing_deg", row_spacing_deg),
+        schema.check("ground.min_spacing_km", min_spacing_km),
     )
 
 
@@ -243,7 +222,7 @@ def snap_to_land(lat_deg, lon_deg, radius_km=100.0):
     The first call in a process loads the mask and indexes its coast (a few
     seconds); later calls cost O(n log n_coast). Deterministic.
     """
-    radius_km = _number("ground.snap_radius_km", radius_km, 0.0)
+    radius_km = schema.check("ground.snap_radius_km", radius_km)
     lat = np.atleast_1d(np.asarray(lat_deg, dtype=np.float64)).copy()
     lon = np.atleast_1d(np.asarray(lon_deg, dtype=np.float64)).copy()
     if lat.shape != lon.shape or lat.ndim != 1:
@@ -361,25 +340,8 @@ class StationSet:
 
 
 def _validate_regions(regions):
-    if regions is None:
-        return None
-    shape = "null or a non-empty list of [lat_min, lat_max, lon_min, lon_max]"
-    if isinstance(regions, (str, bytes)) or not hasattr(regions, "__len__") or len(regions) == 0:
-        raise ConfigError("ground.regions", regions, shape)
-    boxes = []
-    for i, box in enumerate(regions):
-        key = f"ground.regions[{i}]"
-        ok = (not isinstance(box, (str, bytes)) and hasattr(box, "__len__") and len(box) == 4
-              and all(isinstance(x, (int, float, np.integer, np.floating))
-                      and not isinstance(x, (bool, np.bool_)) and math.isfinite(float(x))
-                      for x in box))
-        if not ok:
-            raise ConfigError(key, box, "[lat_min, lat_max, lon_min, lon_max] in degrees")
-        la0, la1, lo0, lo1 = (float(x) for x in box)
-        if not (-90.0 <= la0 < la1 <= 90.0 and -180.0 <= lo0 < lo1 <= 180.0):
-            raise ConfigError(key, box, "-90 <= lat_min < lat_max <= 90 and -180 <= lon_min < lon_max <= 180")
-        boxes.append((la0, la1, lo0, lo1))
-    return tuple(boxes)
+    boxes = schema.check_regions(regions)
+    return None if boxes is None else tuple(tuple(b) for b in boxes)
 
 
 def _in_regions(lat_deg, lon_deg, boxes):
@@ -502,9 +464,8 @@ def build_stations(alpha, d_eq_km=400.0, row_spacing_deg=3.6, min_spacing_km=50.
     """
     alpha, d_eq_km, row_spacing_deg, min_spacing_km = _validate_lattice_args(
         alpha, d_eq_km, row_spacing_deg, min_spacing_km)
-    if land not in LAND_MODES:
-        raise ConfigError("ground.land", land, " | ".join(LAND_MODES))
-    snap_radius_km = _number("ground.snap_radius_km", snap_radius_km, 0.0)
+    land = schema.check("ground.land", land)
+    snap_radius_km = schema.check("ground.snap_radius_km", snap_radius_km)
     boxes = _validate_regions(regions)
     lat, lon, row, snapped = _station_arrays(
         alpha, d_eq_km, row_spacing_deg, min_spacing_km, land,

@@ -8,32 +8,17 @@ the numba kernels are tested against.
 
 import dataclasses
 import math
-import numbers
 
 import numpy as np
 
-from .errors import ConfigError
+from . import schema
 
 __all__ = ["LINK_DEFAULTS", "LinkModel", "visible_pairs_dense"]
 
-# Paper table of parameters and MODEL.md section 5 / 11 defaults.
-LINK_DEFAULTS = {
-    "aperture_radius_m": 0.5,
-    "beam_waist_m": 0.10,
-    "wavelength_nm": 810.0,
-    "zenith_transmission": 0.8,
-    "source_rate_hz": 1.0e8,
-    "min_rate_hz": 1.0,
-    "max_zenith_deg": 57.0,
-}
+# Paper table of parameters and MODEL.md section 5 / 11 defaults (schema.FIELDS).
+LINK_DEFAULTS = schema.section_defaults("link")
 
 _PAIR_BLOCK_ELEMENTS = 1 << 21  # satellites x stations per block, ~50 MB of float64 temporaries
-
-
-def _real(key, value):
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)):
-        raise ConfigError(key, value, "a finite number")
-    return float(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,22 +70,14 @@ class LinkModel:
         Raises
         ------
         ConfigError
-            Naming ``link.<key>``: lengths and rates must be > 0 (``min_rate_hz``
-            >= 0), ``zenith_transmission`` in (0, 1], ``max_zenith_deg`` in (0, 90).
+            Naming ``link.<key>``, for a value outside its schema range
+            (``satqnet_core.schema``; e.g. ``wavelength_nm`` in [100, 1e5],
+            ``max_zenith_deg`` in (0, 90)).
         """
         cfg = dict(LINK_DEFAULTS)
         if link_cfg:
             cfg.update({k: v for k, v in dict(link_cfg).items() if k in LINK_DEFAULTS})
-        v = {k: _real(f"link.{k}", cfg[k]) for k in LINK_DEFAULTS}
-        for key in ("aperture_radius_m", "beam_waist_m", "wavelength_nm", "source_rate_hz"):
-            if not v[key] > 0.0:
-                raise ConfigError(f"link.{key}", cfg[key], "> 0")
-        if not v["min_rate_hz"] >= 0.0:
-            raise ConfigError("link.min_rate_hz", cfg["min_rate_hz"], ">= 0")
-        if not 0.0 < v["zenith_transmission"] <= 1.0:
-            raise ConfigError("link.zenith_transmission", cfg["zenith_transmission"], "in (0, 1]")
-        if not 0.0 < v["max_zenith_deg"] < 90.0:
-            raise ConfigError("link.max_zenith_deg", cfg["max_zenith_deg"], "in (0, 90) degrees")
+        v = {k: schema.check(f"link.{k}", cfg[k]) for k in LINK_DEFAULTS}
         return cls(
             aperture_radius_m=v["aperture_radius_m"],
             beam_waist_m=v["beam_waist_m"],

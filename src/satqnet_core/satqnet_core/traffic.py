@@ -12,12 +12,15 @@ Each city maps to its nearest ground station by great-circle distance.
 """
 
 import csv
-import math
+import io
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from . import schema
+from .config import read_text
 from .earth import great_circle_distance_m
 from .errors import ConfigError
 
@@ -28,6 +31,8 @@ CITY_GROUPS = ("financial", "population")
 
 _KEY = "traffic.cities"
 _COLUMNS_TEXT = "columns " + ",".join(CITY_COLUMNS)
+_MAX_TEXT = 200  # characters of a name or country code
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")  # NUL, tabs, line breaks, ...
 
 
 @dataclass
@@ -60,17 +65,22 @@ class Cities:
         return int(self.lat_deg.shape[0])
 
 
-def _coordinate(key, text, lo, hi, hi_open):
-    allowed = f"a number in [{lo:g}, {hi:g}{')' if hi_open else ']'}"
+def _coordinate(key, text, column):
+    f = schema.field(f"city.{column}")
     try:
         value = float(text)
     except ValueError:
-        raise ConfigError(key, text, allowed) from None
-    if not math.isfinite(value):
+        raise ConfigError(key, text, f.allowed) from None
+    if value != value or abs(value) == float("inf"):
+        raise ConfigError(key, text, f.allowed)  # the cell as written: "nan", "1e999"
+    return f.check(value, key)
+
+
+def _text(key, text, what):
+    allowed = f"a non-empty {what} of at most {_MAX_TEXT} characters, without control characters"
+    if not text or len(text) > _MAX_TEXT or _CONTROL.search(text):
         raise ConfigError(key, text, allowed)
-    if value < lo or value > hi or (hi_open and value == hi):
-        raise ConfigError(key, value, allowed)
-    return value
+    return text
 
 
 def load_cities(path):
@@ -101,47 +111,12 @@ def load_cities(path):
     path = Path(path)
     if not path.is_file():
         raise ConfigError(_KEY, str(path), f"an existing CSV file with {_COLUMNS_TEXT}")
-    with path.open(newline="", encoding="utf-8-sig") as fh:
-        reader = csv.reader(fh)
-        header = next(reader, None)
-        while header is not None and not any(cell.strip() for cell in header):
-            header = next(reader, None)
-        if header is None:
-            raise ConfigError(_KEY, str(path), f"a CSV file with a header row ({_COLUMNS_TEXT}) and at least one city")
-        header = [cell.strip() for cell in header]
-        for column in CITY_COLUMNS:
-            if column not in header:
-                raise ConfigError(_KEY, column, _COLUMNS_TEXT)
-        col = {column: header.index(column) for column in CITY_COLUMNS}
-        names, countries, lats, lons, groups = [], [], [], [], []
-        first_row = {}
-        for cells in reader:
-            if not any(cell.strip() for cell in cells):
-                continue
-            row = reader.line_num
-            key = f"{_KEY}[row {row}]"
-            short = [column for column in CITY_COLUMNS if col[column] >= len(cells)]
-            if short:
-                raise ConfigError(f"{key}.{short[0]}", None, f"a value in each of the {_COLUMNS_TEXT}")
-            name = cells[col["name"]].strip()
-            country = cells[col["country"]].strip()
-            if not name:
-                raise ConfigError(f"{key}.name", cells[col["name"]], "a non-empty name")
-            if not country:
-                raise ConfigError(f"{key}.country", cells[col["country"]], "a non-empty country code")
-            if name in first_row:
-                raise ConfigError(f"{key}.name", name, f"a unique name (already used on row {first_row[name]})")
-            lat = _coordinate(f"{key}.lat", cells[col["lat"]].strip(), -90.0, 90.0, False)
-            lon = _coordinate(f"{key}.lon", cells[col["lon"]].strip(), -180.0, 180.0, False)
-            group = cells[col["group"]].strip()
-            if group not in CITY_GROUPS:
-                raise ConfigError(f"{key}.group", group, " | ".join(CITY_GROUPS))
-            first_row[name] = row
-            names.append(name)
-            countries.append(country)
-            lats.append(lat)
-            lons.append(-180.0 if lon == 180.0 else lon)
-            groups.append(group)
+    reader = csv.reader(io.StringIO(read_text(path, _KEY), newline=""))
+    try:
+        cities = _read_rows(reader, path)
+    except csv.Error as exc:
+        raise ConfigError(f"{_KEY}[row {reader.line_num}]", str(path), f"a well-formed CSV row (csv: {exc})") from None
+    names, countries, lats, lons, groups = cities
     if not names:
         raise ConfigError(_KEY, str(path), f"a CSV file with a header row ({_COLUMNS_TEXT}) and at least one city")
     return Cities(
@@ -151,6 +126,46 @@ def load_cities(path):
         lon_deg=np.array(lons, dtype=np.float64),
         group=np.array(groups, dtype=str),
     )
+
+
+def _read_rows(reader, path):
+    """Columns of the cities of a CSV reader (header first), checked cell by cell."""
+    header = next(reader, None)
+    while header is not None and not any(cell.strip() for cell in header):
+        header = next(reader, None)
+    if header is None:
+        raise ConfigError(_KEY, str(path), f"a CSV file with a header row ({_COLUMNS_TEXT}) and at least one city")
+    header = [cell.strip() for cell in header]
+    for column in CITY_COLUMNS:
+        if column not in header:
+            raise ConfigError(_KEY, column, _COLUMNS_TEXT)
+    col = {column: header.index(column) for column in CITY_COLUMNS}
+    names, countries, lats, lons, groups = [], [], [], [], []
+    first_row = {}
+    for cells in reader:
+        if not any(cell.strip() for cell in cells):
+            continue
+        row = reader.line_num
+        key = f"{_KEY}[row {row}]"
+        short = [column for column in CITY_COLUMNS if col[column] >= len(cells)]
+        if short:
+            raise ConfigError(f"{key}.{short[0]}", None, f"a value in each of the {_COLUMNS_TEXT}")
+        name = _text(f"{key}.name", cells[col["name"]].strip(), "name")
+        country = _text(f"{key}.country", cells[col["country"]].strip(), "country code")
+        if name in first_row:
+            raise ConfigError(f"{key}.name", name, f"a unique name (already used on row {first_row[name]})")
+        lat = _coordinate(f"{key}.lat", cells[col["lat"]].strip(), "lat")
+        lon = _coordinate(f"{key}.lon", cells[col["lon"]].strip(), "lon")
+        group = cells[col["group"]].strip()
+        if group not in CITY_GROUPS:
+            raise ConfigError(f"{key}.group", group, " | ".join(CITY_GROUPS))
+        first_row[name] = row
+        names.append(name)
+        countries.append(country)
+        lats.append(lat)
+        lons.append(-180.0 if lon == 180.0 else lon)
+        groups.append(group)
+    return names, countries, lats, lons, groups
 
 
 def map_cities_to_stations(cities, stations):
