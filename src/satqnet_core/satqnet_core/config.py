@@ -172,7 +172,8 @@ def parse_yaml(text, source):
     ------
     ConfigError
         For a duplicate key (naming it and its lines), nesting deeper than
-        64 levels; a YAML syntax error is left to the caller as ``yaml.YAMLError``.
+        64 levels; a YAML syntax error, or a scalar no value can be built
+        from (month 13), is left to the caller as ``yaml.YAMLError``.
     """
     loader = _Loader(text)
     try:
@@ -180,7 +181,12 @@ def parse_yaml(text, source):
         if node is None:
             return None
         _check_nodes(node, source)
-        return loader.construct_document(node)
+        try:
+            return loader.construct_document(node)
+        except ConfigError:
+            raise
+        except (ValueError, OverflowError) as exc:  # 2026-13-01 as a timestamp, an int of 5000 digits
+            raise yaml.constructor.ConstructorError(problem=f"no value can be built: {exc}") from None
     except RecursionError:
         raise ConfigError(source, "deeply nested YAML", f"YAML nested at most {_MAX_YAML_DEPTH} levels") from None
     finally:
