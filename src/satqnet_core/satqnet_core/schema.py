@@ -38,14 +38,15 @@ __all__ = [
     "check",
     "check_number",
     "check_regions",
+    "range_text",
     "markdown_table",
 ]
 
 # PyYAML (YAML 1.1) reads 1e-9 or 1.0e8 as strings; such a string is a number here.
 _EXP_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
-_R_EARTH_KM = 6371.0  # mean radius, MODEL.md section 2 (earth.R_EARTH_M)
-_CIRCUMFERENCE_KM = 40030.0  # 2 pi R, rounded down: no lattice spacing is longer
+# With R = 6371 km (earth.R_EARTH_M, MODEL.md section 2), rounded down:
+_CIRCUMFERENCE_KM = 40030.0  # 2 pi R: no lattice spacing is longer
 _HALF_CIRCUMFERENCE_KM = 20015.0  # pi R: the largest great-circle distance
 
 
