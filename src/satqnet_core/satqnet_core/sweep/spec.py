@@ -14,7 +14,6 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
 
 from .. import config as config_mod
 from ..config import read_yaml_mapping
@@ -113,7 +112,12 @@ def _check_dotted_key(name, where):
 
 
 def _number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:  # an int beyond float range
+        return False
 
 
 def _expand_range(name, spec):
@@ -177,7 +181,7 @@ def _parse_set(value, where):
             if not isinstance(item, str) or "=" not in item:
                 raise ConfigError(f"{where}.set", item, "key.path=value strings or a mapping")
             key, text = item.split("=", 1)
-            out[_check_set_key(key.strip(), where)] = yaml.safe_load(text)
+            out[_check_set_key(key.strip(), where)] = config_mod.parse_value(text, f"{where}.set {key.strip()}")
         return out
     if not isinstance(value, dict):
         raise ConfigError(f"{where}.set", value, "a mapping of dotted config key -> value")
