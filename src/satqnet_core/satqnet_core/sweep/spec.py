@@ -14,7 +14,6 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
 from .. import config as config_mod
 from ..config import read_yaml_mapping
 from ..errors import ConfigError
