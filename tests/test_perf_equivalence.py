@@ -21,7 +21,7 @@ from satqnet_core import bench, kernels
 from satqnet_core.config import load_config
 from satqnet_core.constellation import Constellation
 from satqnet_core.earth import OMEGA_EARTH_RAD_S, geodetic_to_ecef
-from satqnet_core.engine import Connectivity, LinkService, fast_orbit_matches, orbit_elements, run_trace
+from satqnet_core.engine import Connectivity, LinkService, fast_orbit_matches, run_trace
 from satqnet_core.link import LinkModel, visible_pairs_dense
 from satqnet_core.scenario import Scenario
 from satqnet_core.service import service_edges_reference
