@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import landmask
 from .earth import R_EARTH_M, geodetic_to_ecef, great_circle_distance_m, unit_vectors
 from .errors import ConfigError
 
@@ -149,60 +150,46 @@ def lattice_points(alpha, d_eq_km=400.0, row_spacing_deg=3.6, min_spacing_km=50.
             np.concatenate(rows))
 
 
-def _land_module():
-    # Deferred: importing the mask costs ~1 GB of memory and a few seconds.
-    from global_land_mask import globe
+def _coast_index(i_lat, i_lon):
+    """KD-tree over the centres of the given coastal land cells (see :class:`landmask.MaskScan`).
 
-    return globe
-
-
-@functools.lru_cache(maxsize=1)
-def _coast_index():
-    """KD-tree over the centres of the mask's coastal land cells.
-
-    A coastal cell is a land cell with an ocean cell among its four grid
-    neighbours (longitude wraps). The nearest land to a water point lies on
-    the coast, so the nearest coastal cell centre is its nearest land point
-    to within one cell (~1 km). Built once per process from about 1.5
-    million cells in a few seconds; keeps ~100 MB.
+    The nearest land to a water point lies on the coast, so the nearest
+    coastal cell centre is its nearest land point to within one cell
+    (~1 km). Unit vectors on the sphere: chord order is great-circle order.
     """
     from scipy.spatial import cKDTree
 
-    globe = _land_module()
-    ocean = globe._mask
-    n_lat, n_lon = ocean.shape
-    # Bit-packed along longitude, so the neighbour tests touch 8x less memory;
-    # bit 7 of byte b is column 8b (big-endian packbits order).
-    p = np.packbits(ocean, axis=1)
-    wet = np.right_shift(p, 1)
-    tmp = np.empty_like(p)
-    np.left_shift(p, 1, out=tmp)
-    wet |= tmp
-    wet[:, 1:] |= p[:, :-1] << 7
-    wet[:, 0] |= p[:, -1] << 7
-    wet[:, :-1] |= p[:, 1:] >> 7
-    wet[:, -1] |= p[:, 0] >> 7
-    wet[1:] |= p[:-1]
-    wet[:-1] |= p[1:]
-    np.invert(p, out=tmp)
-    wet &= tmp
-    del p, tmp
-    r, b = np.nonzero(wet)
-    bits = np.unpackbits(wet[r, b][:, None], axis=1)
-    del wet
-    k, bit = np.nonzero(bits)
-    i_lat = r[k]
-    i_lon = b[k] * 8 + bit
-    # Cell centres, consistent with the truncation in globe.lat_to_index / lon_to_index.
-    lat_step = globe._lat[1] - globe._lat[0]
-    lon_step = globe._lon[1] - globe._lon[0]
-    cell_lat = globe._lat[0] + (np.arange(n_lat) + 0.5) * lat_step
-    cell_lon = globe._lon[0] + (np.arange(n_lon) + 0.5) * lon_step
+    lat_ax, lon_ax = landmask.mask_axes()
+    # Cell centres, consistent with the truncation in landmask.cell_index.
+    lat_step = lat_ax[1] - lat_ax[0]
+    lon_step = lon_ax[1] - lon_ax[0]
+    cell_lat = lat_ax[0] + (np.arange(lat_ax.size) + 0.5) * lat_step
+    cell_lon = lon_ax[0] + (np.arange(lon_ax.size) + 0.5) * lon_step
     cl, sl = np.cos(np.radians(cell_lat)), np.sin(np.radians(cell_lat))
     co, so = np.cos(np.radians(cell_lon)), np.sin(np.radians(cell_lon))
     xyz = np.stack([cl[i_lat] * co[i_lon], cl[i_lat] * so[i_lon], sl[i_lat]], axis=1)
     tree = cKDTree(xyz, balanced_tree=False, compact_nodes=False)
     return tree, cell_lat[i_lat], cell_lon[i_lon]
+
+
+def _band_rows(lat_deg, angle_rad):
+    """Mask rows whose cell centres lie within ``angle_rad`` of latitude of any point, bool (n_lat,).
+
+    A cell within great-circle angle a of a point differs from it by at most
+    a in latitude; one row of slack on each side absorbs rounding.
+    """
+    lat_ax, _ = landmask.mask_axes()
+    n_lat = lat_ax.size
+    step = lat_ax[1] - lat_ax[0]  # negative: row 0 is at 90 N
+    reach = math.degrees(angle_rad) * (1.0 + 1e-9) + 1e-9
+    a = (lat_deg + reach - lat_ax[0]) / step - 0.5
+    b = (lat_deg - reach - lat_ax[0]) / step - 0.5
+    lo = np.clip(np.floor(np.minimum(a, b)).astype(np.int64) - 1, 0, n_lat - 1)
+    hi = np.clip(np.ceil(np.maximum(a, b)).astype(np.int64) + 1, 0, n_lat - 1)
+    marks = np.zeros(n_lat + 1, dtype=np.int64)
+    np.add.at(marks, lo, 1)
+    np.add.at(marks, hi + 1, -1)
+    return np.cumsum(marks[:-1]) > 0
 
 
 def snap_to_land(lat_deg, lon_deg, radius_km=100.0):
@@ -258,15 +245,27 @@ def snap_to_land(lat_deg, lon_deg, radius_km=100.0):
     if lat.size == 0:
         return lat, lon, snapped, keep
 
-    globe = _land_module()
-    water = np.flatnonzero(~globe.is_land(lat, lon))
-    if water.size == 0:
-        return lat, lon, snapped, keep
-
-    tree, coast_lat, coast_lon = _coast_index()
     radius_rad = min(radius_km / _R_EARTH_KM, math.pi)
     # Chord bound with slack; the exact great-circle test below decides.
     chord = 2.0 * math.sin(radius_rad / 2.0) * (1.0 + 1e-9) + 1e-12
+    reach_rad = 2.0 * math.asin(min(1.0, chord / 2.0))
+    # One streamed pass: the mask at the points and the coast of every row a
+    # water point's search could reach (water is known only once its row is
+    # read, so all points' rows are kept and narrowed to water below). The
+    # first full pass also derives the station map's raster.
+    i_lat, i_lon = landmask.cell_index(lat, lon)
+    raster_step = None if landmask.raster_cached() else landmask.RASTER_STEP_DEG
+    scan, counts = landmask.scan_mask(i_lat, i_lon, coast_rows=_band_rows(lat, reach_rad),
+                                      raster_step_deg=raster_step)
+    if counts is not None:
+        landmask.store_raster(counts, raster_step)
+    water = np.flatnonzero(scan.ocean)
+    if water.size == 0:
+        return lat, lon, snapped, keep
+
+    near = _band_rows(lat[water], reach_rad)[scan.coast_i_lat]
+    tree, coast_lat, coast_lon = _coast_index(scan.coast_i_lat[near], scan.coast_i_lon[near])
+    del scan
     _, nearest = tree.query(unit_vectors(lat[water], lon[water]), k=1, distance_upper_bound=chord)
     found = nearest < coast_lat.size
     nearest = np.where(found, nearest, 0)
@@ -395,30 +394,17 @@ _ALGORITHM_VERSION = 1
 
 
 def _cache_dir():
-    """Disk cache of snapped station sets (``$SATQNET_CACHE_DIR`` or ~/.cache/satqnet).
+    """Disk cache of snapped station sets (:func:`landmask.cache_dir`; ``SATQNET_CACHE_DIR=off`` disables).
 
-    Snapping needs the 1 km land mask (seconds and ~1.4 GB to load); its
-    result is a pure function of the parameters, so each process that builds
-    the same lattice (sweep workers, the four twin nodes) reads it back from
-    here. Set ``SATQNET_CACHE_DIR=off`` to disable.
+    Snapping streams the 1 km land mask (about 2 s of one core); its result
+    is a pure function of the parameters, so each process that builds the
+    same lattice (sweep workers, the four twin nodes) reads it back from here.
     """
-    env = os.environ.get("SATQNET_CACHE_DIR")
-    if env == "off":
-        return None
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "satqnet"
+    return landmask.cache_dir()
 
 
 def _cache_key(*params):
-    try:
-        from importlib.metadata import version
-
-        mask_version = version("global-land-mask")
-    except Exception:  # metadata missing: key on the algorithm alone
-        mask_version = "unknown"
-    text = repr((_ALGORITHM_VERSION, mask_version) + params)
+    text = repr((_ALGORITHM_VERSION, landmask.mask_version()) + params)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 

@@ -1,49 +1,106 @@
 """Run plots (PNG): connectivity troughs, down-run distributions, station map.
 
-matplotlib runs on the non-interactive Agg backend, so plots render on
-machines without a display.
+Figures are plain :class:`matplotlib.figure.Figure` objects rendered by the
+Agg canvas: no pyplot state, no display needed. matplotlib is imported on
+the first plot only, so runs with ``--no-plots`` never pay for it.
 """
 
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_timeseries", "plot_down_runs", "plot_station_map", "write_run_plots", "land_mask_grid"]
+__all__ = [
+    "plot_timeseries",
+    "plot_down_runs",
+    "plot_station_map",
+    "write_run_plots",
+    "land_mask_grid",
+    "minmax_decimate",
+]
+
+_DPI = 110
 
 
-def _plt():
-    import matplotlib
+def _figure(figsize):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig
 
-    return plt
+
+def minmax_decimate(x, y, n_columns):
+    """Points of a line that keep its min and max in each of ``n_columns`` equal runs of samples.
+
+    Drawn at ``n_columns`` pixels or fewer, the decimated line covers the same
+    pixels as the full one (the envelope of every column is kept, in time
+    order), at 2 points per column instead of ``len(y) / n_columns``.
+
+    Parameters
+    ----------
+    x, y : numpy.ndarray, shape (n,)
+        Samples in drawing order.
+    n_columns : int
+        Number of runs (>= 1), e.g. the plot's width in pixels.
+
+    Returns
+    -------
+    x, y : numpy.ndarray
+        The kept samples (first and last included); the input itself when
+        ``n <= 2 * n_columns`` or ``y`` has non-finite values. O(n).
+    """
+    x = np.asarray(x)
+    y = np.asarray(y)
+    n = y.size
+    n_columns = max(1, int(n_columns))
+    if n <= 2 * n_columns or not np.all(np.isfinite(y)):
+        return x, y
+    per = -(-n // n_columns)
+    n_full = n // per
+    idx = [np.array([0, n - 1])]
+    if n_full:
+        cols = y[:n_full * per].reshape(n_full, per)
+        base = np.arange(n_full) * per
+        idx += [base + cols.argmin(axis=1), base + cols.argmax(axis=1)]
+    if n_full * per < n:
+        tail = y[n_full * per:]
+        idx += [np.array([n_full * per + tail.argmin(), n_full * per + tail.argmax()])]
+    keep = np.unique(np.concatenate(idx))
+    return x[keep], y[keep]
 
 
 def plot_timeseries(trace, thresholds, path, title=""):
-    """LCC and city-pair fraction vs time with threshold lines (paper's troughs figure)."""
-    plt = _plt()
-    t_min = trace.t_s / 60.0
-    fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
+    """LCC and city-pair fraction vs time with threshold lines (paper's troughs figure).
+
+    Lines are min/max-decimated to the figure's pixel width (:func:`minmax_decimate`).
+    """
+    figsize = (10, 5.5)
+    fig = _figure(figsize)
+    axes = fig.subplots(2, 1, sharex=True)
+    fig.subplots_adjust(left=0.08, right=0.985, top=0.94, bottom=0.09, hspace=0.08)
+    t_min = np.asarray(trace.t_s, dtype=np.float64) / 60.0
+    n_px = int(figsize[0] * _DPI)
     for ax, y, name in ((axes[0], trace.city_frac, "connected city-pair fraction"),
                         (axes[1], trace.lcc_frac, "largest-component fraction")):
-        ax.plot(t_min, y, lw=0.6, color="tab:blue")
+        ax.plot(*minmax_decimate(t_min, np.asarray(y, dtype=np.float64), n_px), lw=0.6, color="tab:blue")
         for th in thresholds:
             ax.axhline(th, lw=0.6, ls="--", color="tab:red", alpha=0.6)
         ax.set_ylabel(name, fontsize=8)
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)
+    if t_min.size:
+        axes[1].set_xlim(t_min[0], t_min[-1])
     axes[1].set_xlabel("simulated time since t_start (min)")
     axes[0].set_title(title or "instantaneous connectivity (W = 1 shard)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.savefig(path, dpi=_DPI)
 
 
 def plot_down_runs(summary_waits, down_run_lengths, path, window_s):
     """Down-run duration distribution (ECDF) per threshold, city criterion."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig = _figure((7, 4.5))
+    ax = fig.subplots()
+    fig.subplots_adjust(left=0.11, right=0.97, top=0.93, bottom=0.12)
     for theta, lengths in down_run_lengths.items():
         if len(lengths) == 0:
             continue
@@ -57,34 +114,45 @@ def plot_down_runs(summary_waits, down_run_lengths, path, window_s):
     ax.grid(alpha=0.3, which="both")
     if ax.lines:
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.savefig(path, dpi=_DPI)
 
 
-def land_mask_grid(step_deg=0.5):
-    """Land/sea raster from the shipped mask (global-land-mask), no download."""
-    from global_land_mask import globe
+def land_mask_grid(step_deg=None):
+    """Land fraction raster of the shipped 1 km mask (global-land-mask), no download.
 
-    lat = np.arange(-90 + step_deg / 2, 90, step_deg)
-    lon = np.arange(-180 + step_deg / 2, 180, step_deg)
-    lo, la = np.meshgrid(lon, lat)
-    return lat, lon, globe.is_land(la, lo)
+    Derived once per ``step_deg`` (default :data:`landmask.RASTER_STEP_DEG`)
+    and kept in the disk cache, see :func:`landmask.land_fraction_raster`.
+
+    Returns
+    -------
+    lat_deg, lon_deg : numpy.ndarray
+        Cell-centre latitudes (ascending) and longitudes, degrees.
+    land : numpy.ndarray, shape (lat, lon)
+        Land fraction in [0, 1].
+    """
+    from . import landmask
+
+    return landmask.land_fraction_raster(landmask.RASTER_STEP_DEG if step_deg is None else step_deg)
 
 
 def plot_station_map(stations, cities, city_station, path, title=""):
     """Stations, cities and the city -> station mapping over land/sea."""
-    plt = _plt()
     lat, lon, land = land_mask_grid()
-    fig, ax = plt.subplots(figsize=(11, 5.6))
+    fig = _figure((11, 5.6))
+    ax = fig.subplots()
+    fig.subplots_adjust(left=0.06, right=0.985, top=0.94, bottom=0.09)
     ax.imshow(land, origin="lower", extent=(-180, 180, -90, 90), cmap="Greys", vmin=-1.5, vmax=2.5,
               interpolation="nearest")
     ax.scatter(stations.lon_deg, stations.lat_deg, s=3, color="tab:blue", label=f"stations ({len(stations.lat_deg)})")
     slat = np.asarray(stations.lat_deg)[city_station]
     slon = np.asarray(stations.lon_deg)[city_station]
-    for x0, y0, x1, y1 in zip(cities.lon_deg, cities.lat_deg, slon, slat):
-        if abs(x1 - x0) < 180:
-            ax.plot([x0, x1], [y0, y1], lw=0.6, color="tab:orange")
+    from matplotlib.collections import LineCollection
+
+    clon = np.asarray(cities.lon_deg, dtype=np.float64)
+    clat = np.asarray(cities.lat_deg, dtype=np.float64)
+    short = np.abs(slon - clon) < 180  # links across the date line would span the map
+    segments = np.stack([np.column_stack([clon, clat]), np.column_stack([slon, slat])], axis=1)[short]
+    ax.add_collection(LineCollection(segments, linewidths=0.6, colors="tab:orange", zorder=2))
     ax.scatter(cities.lon_deg, cities.lat_deg, s=9, marker="*", color="tab:red",
                label=f"cities ({len(cities.lat_deg)})")
     ax.set_xlim(-180, 180)
@@ -93,9 +161,7 @@ def plot_station_map(stations, cities, city_station, path, title=""):
     ax.set_ylabel("latitude (deg)")
     ax.set_title(title or "ground-station lattice and traffic matrix", fontsize=10)
     ax.legend(loc="lower left", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.savefig(path, dpi=_DPI)
 
 
 def write_run_plots(run_dir, trace, scenario, summary):
