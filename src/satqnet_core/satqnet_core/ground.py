@@ -7,10 +7,11 @@ spacing that grows as ``d_eq / cos(lat)**alpha`` (floored at
 Stations sit on the sphere of radius :data:`~satqnet_core.earth.R_EARTH_M`.
 
 Land handling uses the 1/120-degree (about 0.93 km) GLOBE land mask shipped
-with ``global-land-mask``; nothing is downloaded. The mask (about 1 GB in
-memory, a few seconds to load) and a KD-tree over its coastal cells are
-built on first use only and kept for the process, so ``land="none"`` never
-pays for them and later snapped builds cost milliseconds.
+with ``global-land-mask``; nothing is downloaded. The mask is never held
+whole (933 MB inflated): :mod:`.landmask` streams it once per installed
+version into a compact, disk-cached form (per-row flips and coastal cells,
+a few tens of MB), and each snapping call indexes only the coastal cells
+within reach of its water points, so ``land="none"`` never pays for it.
 
 Station order (ids): rows from south to north, then by the in-row index m,
 i.e. by increasing *unwrapped* longitude ``(m + s_j/2) * 360 / n_j`` starting
@@ -23,7 +24,6 @@ import hashlib
 import math
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -151,7 +151,7 @@ def lattice_points(alpha, d_eq_km=400.0, row_spacing_deg=3.6, min_spacing_km=50.
 
 
 def _coast_index(i_lat, i_lon):
-    """KD-tree over the centres of the given coastal land cells (see :class:`landmask.MaskScan`).
+    """KD-tree over the centres of the given coastal land cells (see :class:`landmask.CompactMask`).
 
     The nearest land to a water point lies on the coast, so the nearest
     coastal cell centre is its nearest land point to within one cell
@@ -195,12 +195,12 @@ def _band_rows(lat_deg, angle_rad):
 def snap_to_land(lat_deg, lon_deg, radius_km=100.0):
     """Keep land points, move water points to the nearest land within a radius (MODEL.md section 3).
 
-    Land is the shipped GLOBE mask (``global_land_mask.globe.is_land``,
-    1/120-degree cells). A water point moves to the centre of the nearest
-    coastal land cell, nearest by great-circle distance (found exactly with a
-    KD-tree on unit vectors: chord order is great-circle order); if that is
-    farther than ``radius_km`` the point is dropped. This is the nearest land
-    point of the mask to within one cell (~1 km).
+    Land is the shipped GLOBE mask (the cell ``global_land_mask.globe.is_land``
+    reads, 1/120-degree cells). A water point moves to the centre of the
+    nearest coastal land cell, nearest by great-circle distance (found exactly
+    with a KD-tree on unit vectors: chord order is great-circle order); if
+    that is farther than ``radius_km`` the point is dropped. This is the
+    nearest land point of the mask to within one cell (~1 km).
 
     Parameters
     ----------
@@ -227,8 +227,13 @@ def snap_to_land(lat_deg, lon_deg, radius_km=100.0):
 
     Notes
     -----
-    The first call in a process loads the mask and indexes its coast (a few
-    seconds); later calls cost O(n log n_coast). Deterministic.
+    The mask comes from :func:`.landmask.compact_mask` (disk-cached; on a
+    cold cache one streamed pass of a few seconds and about 20 MB). Each call
+    builds a KD-tree over the coastal cells in the latitude bands its water
+    points can reach: O(n log n + m log m) for m such cells, about 0.2 s and
+    100 MB for the global lattice. Deterministic; the same result as one
+    tree over the whole coast, since no cell outside the bands is within
+    ``radius_km`` of a water point.
     """
     radius_km = _number("ground.snap_radius_km", radius_km, 0.0)
     lat = np.atleast_1d(np.asarray(lat_deg, dtype=np.float64)).copy()
@@ -249,23 +254,13 @@ def snap_to_land(lat_deg, lon_deg, radius_km=100.0):
     # Chord bound with slack; the exact great-circle test below decides.
     chord = 2.0 * math.sin(radius_rad / 2.0) * (1.0 + 1e-9) + 1e-12
     reach_rad = 2.0 * math.asin(min(1.0, chord / 2.0))
-    # One streamed pass: the mask at the points and the coast of every row a
-    # water point's search could reach (water is known only once its row is
-    # read, so all points' rows are kept and narrowed to water below). The
-    # first full pass also derives the station map's raster.
-    i_lat, i_lon = landmask.cell_index(lat, lon)
-    raster_step = None if landmask.raster_cached() else landmask.RASTER_STEP_DEG
-    scan, counts = landmask.scan_mask(i_lat, i_lon, coast_rows=_band_rows(lat, reach_rad),
-                                      raster_step_deg=raster_step)
-    if counts is not None:
-        landmask.store_raster(counts, raster_step)
-    water = np.flatnonzero(scan.ocean)
+    mask = landmask.compact_mask()
+    water = np.flatnonzero(mask.ocean_at(*landmask.cell_index(lat, lon)))
     if water.size == 0:
         return lat, lon, snapped, keep
 
-    near = _band_rows(lat[water], reach_rad)[scan.coast_i_lat]
-    tree, coast_lat, coast_lon = _coast_index(scan.coast_i_lat[near], scan.coast_i_lon[near])
-    del scan
+    # Only coastal cells within reach of a water point can be its nearest.
+    tree, coast_lat, coast_lon = _coast_index(*mask.coast_cells(_band_rows(lat[water], reach_rad)))
     _, nearest = tree.query(unit_vectors(lat[water], lon[water]), k=1, distance_upper_bound=chord)
     found = nearest < coast_lat.size
     nearest = np.where(found, nearest, 0)
@@ -396,9 +391,9 @@ _ALGORITHM_VERSION = 1
 def _cache_dir():
     """Disk cache of snapped station sets (:func:`landmask.cache_dir`; ``SATQNET_CACHE_DIR=off`` disables).
 
-    Snapping streams the 1 km land mask (about 2 s of one core); its result
-    is a pure function of the parameters, so each process that builds the
-    same lattice (sweep workers, the four twin nodes) reads it back from here.
+    A snapped set is a pure function of the parameters, so each process
+    that builds the same lattice (sweep workers, the four twin nodes) reads
+    it back from here instead of indexing the coast again.
     """
     return landmask.cache_dir()
 

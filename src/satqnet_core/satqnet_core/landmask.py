@@ -1,16 +1,19 @@
-"""The shipped 1 km GLOBE land mask, streamed instead of loaded (MODEL.md section 3).
+"""The shipped 1 km GLOBE land mask, without holding it (MODEL.md section 3).
 
 ``global-land-mask`` ships a 21600 x 43200 boolean ocean mask (1/120-degree
 cells, row 0 at 90 N) as one deflated member of an ``.npz``: 2.4 MB on disk
 but 933 MB once inflated, which is what ``import global_land_mask`` does.
-This module inflates the member in bands of rows with :mod:`zlib` and keeps
-only what its caller asks for: the mask at given points, the coastal land
-cells of given rows, and a coarse land-fraction raster for maps. A pass
-holds two bands (about 20 MB). Nothing is downloaded.
+This module inflates the member in bands of rows with :mod:`zlib` (two
+bands, about 20 MB, in memory at a time) and derives, in that one pass:
 
-The coarse raster is derived once and kept in the satqnet disk cache
-(:func:`cache_dir`); any full pass over the mask fills it, so a run that
-snaps stations on a cold cache inflates the mask once for both.
+- a :class:`CompactMask` (per-row flip columns and coastal cells, a few
+  tens of MB) that answers the mask at any point exactly and lists the
+  coastal land cells of any rows, for land snapping;
+- a coarse land-fraction raster for maps (:func:`land_fraction_raster`).
+
+Both are kept in the satqnet disk cache (:func:`cache_dir`), so the mask is
+inflated once per installed mask version, not once per process. Nothing is
+downloaded.
 """
 
 import functools
@@ -33,18 +36,17 @@ __all__ = [
     "mask_version",
     "mask_axes",
     "cell_index",
-    "MaskScan",
-    "scan_mask",
+    "CompactMask",
+    "derive_from_mask",
+    "compact_mask",
     "land_fraction_raster",
-    "raster_cached",
-    "store_raster",
 ]
 
 MASK_CELL_DEG = 1.0 / 120.0  # GLOBE cell, 30 arc-seconds (about 0.93 km)
 # Station-map raster: finer than a pixel of the 11-inch, 110-dpi map (0.37 deg).
 RASTER_STEP_DEG = 0.25
-# Bump when the derived raster changes: it keys the disk cache.
-_RASTER_VERSION = 1
+# Bump when a derived product changes: it keys the disk cache.
+_DERIVED_VERSION = 1
 
 _PACKAGE = "global_land_mask"
 _NPZ_NAME = "globe_combined_mask_compressed.npz"
@@ -118,11 +120,11 @@ def cell_index(lat_deg, lon_deg):
     return i_lat, i_lon
 
 
-def _mask_bands(stop_row=None):
-    """Yield ``(row0, ocean)`` bands of the mask, ``ocean`` of shape (k, n_lon), bool.
+def _mask_bands():
+    """Yield ``(row0, ocean)`` bands of the mask, ``ocean`` of shape (k, n_lon), bool, north to south.
 
     Inflates the ``mask.npy`` member of the package's ``.npz`` with zlib,
-    ``_BAND_ROWS`` rows at a time, and stops after ``stop_row`` when given.
+    ``_BAND_ROWS`` rows at a time.
     """
     path = _npz_path()
     with zipfile.ZipFile(path) as zf:
@@ -131,28 +133,26 @@ def _mask_bands(stop_row=None):
         raise ValueError(f"{path}: mask.npy is not deflated (compress_type {info.compress_type})")
     with open(path, "rb") as fh:
         fh.seek(info.header_offset)
-        local = fh.read(30)
+        local = fh.read(30)  # zip local file header; name and extra field lengths at 26..29
         name_len, extra_len = struct.unpack("<HH", local[26:30])
         fh.seek(info.header_offset + 30 + name_len + extra_len)
         raw = fh.read(info.compress_size)
     inflate = zlib.decompressobj(-zlib.MAX_WBITS)
     head = inflate.decompress(raw, 16)
-    major = head[6]
-    len_size = 2 if major == 1 else 4
+    len_size = 2 if head[6] == 1 else 4  # .npy format 1.0: uint16 header length, 2.0/3.0: uint32
     header_len = int.from_bytes(head[8:8 + len_size], "little")
-    need = 8 + len_size + header_len
-    head += inflate.decompress(inflate.unconsumed_tail, need - len(head))
+    head += inflate.decompress(inflate.unconsumed_tail, 8 + len_size + header_len - len(head))
     bio = io.BytesIO(head)
     version = np.lib.format.read_magic(bio)
-    read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                   else np.lib.format.read_array_header_2_0)
     shape, fortran_order, dtype = read_header(bio)
-    if len(shape) != 2 or fortran_order or dtype != np.dtype(bool):
+    if len(shape) != 2 or fortran_order or dtype != np.dtype(bool) or shape[1] % 64:
         raise ValueError(f"{path}: unexpected mask layout {shape}, fortran {fortran_order}, {dtype}")
     n_lat, n_lon = shape
-    stop = n_lat if stop_row is None else min(n_lat, int(stop_row) + 1)
     row0 = 0
-    while row0 < stop:
-        k = min(_BAND_ROWS, stop - row0)
+    while row0 < n_lat:
+        k = min(_BAND_ROWS, n_lat - row0)
         want = k * n_lon
         chunks, got = [], 0
         while got < want:
@@ -166,181 +166,221 @@ def _mask_bands(stop_row=None):
         row0 += k
 
 
-@dataclass
-class MaskScan:
-    """What one pass over the mask kept.
+def _packed_neighbours(packed):
+    """Ocean bits of the West and East neighbours of every cell of bit-packed rows (longitude wraps).
 
-    Attributes
-    ----------
-    ocean : numpy.ndarray of bool, shape (n,)
-        Mask value (True = ocean) at the requested points.
-    coast_i_lat, coast_i_lon : numpy.ndarray of int64, shape (m,)
-        Coastal land cells in the requested rows, in row-major order. A
-        coastal cell is a land cell with an ocean cell among its four grid
-        neighbours (longitude wraps; the first and last rows have one
-        latitude neighbour).
+    Bit 7 of byte b is column 8b (big-endian packbits order).
     """
+    west = packed >> 1
+    west[:, 1:] |= packed[:, :-1] << 7
+    west[:, 0] |= packed[:, -1] << 7
+    east = packed << 1
+    east[:, :-1] |= packed[:, 1:] >> 7
+    east[:, -1] |= packed[:, 0] >> 7
+    return west, east
 
-    ocean: np.ndarray
-    coast_i_lat: np.ndarray
-    coast_i_lon: np.ndarray
 
-
-def _coast_of_rows(prev_row, band, next_row, rows):
-    """Coastal cells of ``band[rows]``; ``prev_row``/``next_row`` border the band (None at the poles).
-
-    Works on rows bit-packed along longitude (8x less memory traffic); bit 7
-    of byte b is column 8b (big-endian packbits order). ``n_lon`` must be a
-    multiple of 8 (43200 is).
-    """
-    k, n_lon = band.shape
-    packed = np.zeros((k + 2, n_lon // 8), dtype=np.uint8)
-    packed[1:-1] = np.packbits(band, axis=1)
-    if prev_row is not None:
-        packed[0] = np.packbits(prev_row)
-    if next_row is not None:
-        packed[-1] = np.packbits(next_row)
-    mid = packed[rows + 1]
-    wet = packed[rows] | packed[rows + 2]
-    wet |= mid >> 1
-    wet |= mid << 1
-    wet[:, 1:] |= mid[:, :-1] << 7
-    wet[:, 0] |= mid[:, -1] << 7
-    wet[:, :-1] |= mid[:, 1:] >> 7
-    wet[:, -1] |= mid[:, 0] >> 7
-    wet &= ~mid
-    r, b = np.nonzero(wet)
-    bits = np.unpackbits(wet[r, b][:, None], axis=1)
-    j, bit = np.nonzero(bits)
-    return rows[r[j]], b[j].astype(np.int64) * 8 + bit
+def _bit_cells(bits):
+    """(row, column) of the set bits of bit-packed rows (width a multiple of 8 bytes), row-major."""
+    k, n_bytes = bits.shape
+    # Search 64-bit words first: coast and flips are sparse, so few words are unpacked.
+    r, w = np.nonzero(bits.view(np.uint64))
+    words = bits.reshape(k, n_bytes // 8, 8)[r, w]
+    j, bit = np.nonzero(np.unpackbits(words, axis=1))
+    return r[j], w[j].astype(np.int64) * 64 + bit
 
 
 def _land_counts(band, block):
     """Land cells per ``block x block`` block of a band, uint16."""
     k, n_lon = band.shape
-    ocean = band.view(np.uint8).reshape(k, n_lon // block, block).sum(axis=2, dtype=np.uint16)
-    ocean = ocean.reshape(k // block, block, n_lon // block).sum(axis=1, dtype=np.uint16)
+    # Sum the block's rows first (long contiguous adds), then the columns of the much smaller result.
+    ocean = band.view(np.uint8).reshape(k // block, block, n_lon).sum(axis=1, dtype=np.uint16)
+    ocean = ocean.reshape(k // block, n_lon // block, block).sum(axis=2, dtype=np.uint16)
     return (block * block - ocean).astype(np.uint16)
 
 
 def _raster_block(step_deg):
-    block = step_deg / MASK_CELL_DEG
-    if not (step_deg > 0) or abs(block - round(block)) > 1e-9 or _BAND_ROWS % round(block):
-        raise ValueError(f"raster step_deg must be a multiple of 1/120 deg dividing 2 deg, got {step_deg!r}")
+    block = float(step_deg) / MASK_CELL_DEG
+    if not step_deg > 0 or abs(block - round(block)) > 1e-9 or _BAND_ROWS % round(block):
+        raise ValueError(f"raster step_deg must be a multiple of 1/120 deg that divides 2 deg, got {step_deg!r}")
     return int(round(block))
 
 
-def scan_mask(i_lat=(), i_lon=(), coast_rows=None, raster_step_deg=None):
-    """One streamed pass over the mask (never more than two bands in memory).
+def _row_offsets(rows, n_lat):
+    return np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n_lat))]).astype(np.int64)
+
+
+@dataclass
+class CompactMask:
+    """The whole 1 km mask as per-row flip columns and coastal cells (a few tens of MB).
+
+    Row r's ocean flag at column c is ``ocean0[r]`` flipped once for each
+    entry of ``flip_col[flip_off[r]:flip_off[r + 1]]`` that is <= c (the
+    columns whose flag differs from the column before). A coastal cell is a
+    land cell with an ocean cell among its four grid neighbours (longitude
+    wraps; rows 0 and n_lat - 1 have one latitude neighbour); row r's are
+    ``coast_col[coast_off[r]:coast_off[r + 1]]``, ascending.
+    """
+
+    n_lon: int
+    ocean0: np.ndarray
+    flip_off: np.ndarray
+    flip_col: np.ndarray
+    coast_off: np.ndarray
+    coast_col: np.ndarray
+
+    @property
+    def n_lat(self):
+        return int(self.ocean0.size)
+
+    @functools.cached_property
+    def _flip_keys(self):
+        rows = np.repeat(np.arange(self.n_lat, dtype=np.int64), np.diff(self.flip_off))
+        return rows * self.n_lon + self.flip_col
+
+    def ocean_at(self, i_lat, i_lon):
+        """Mask value (True = ocean) of cells (see :func:`cell_index`), bool; O(n log n_flips)."""
+        i_lat = np.asarray(i_lat, dtype=np.int64)
+        i_lon = np.asarray(i_lon, dtype=np.int64)
+        n_le = np.searchsorted(self._flip_keys, i_lat * self.n_lon + i_lon, side="right") - self.flip_off[i_lat]
+        return self.ocean0[i_lat] ^ (n_le % 2 == 1)
+
+    def coast_cells(self, rows):
+        """Coastal cells ``(i_lat, i_lon)`` (int64) of the rows flagged in ``rows`` (bool, n_lat), row-major."""
+        sel = np.flatnonzero(rows)
+        lo = self.coast_off[sel]
+        counts = self.coast_off[sel + 1] - lo
+        i_lat = np.repeat(sel.astype(np.int64), counts)
+        first = np.cumsum(counts) - counts  # position of each row's first cell in the output
+        idx = np.arange(i_lat.size, dtype=np.int64) + np.repeat(lo - first, counts)
+        return i_lat, self.coast_col[idx].astype(np.int64)
+
+    def to_arrays(self):
+        return {"n_lon": np.int64(self.n_lon), "ocean0": self.ocean0, "flip_off": self.flip_off,
+                "flip_col": self.flip_col, "coast_off": self.coast_off, "coast_col": self.coast_col}
+
+    @classmethod
+    def from_arrays(cls, z):
+        return cls(n_lon=int(z["n_lon"]), ocean0=z["ocean0"], flip_off=z["flip_off"], flip_col=z["flip_col"],
+                   coast_off=z["coast_off"], coast_col=z["coast_col"])
+
+
+def derive_from_mask(raster_step_deg=RASTER_STEP_DEG):
+    """One streamed pass over the mask: its :class:`CompactMask` and a land-count raster.
 
     Parameters
     ----------
-    i_lat, i_lon : array_like of int, shape (n,)
-        Cells whose ocean flag is wanted (see :func:`cell_index`).
-    coast_rows : numpy.ndarray of bool, shape (n_lat,), optional
-        Rows whose coastal cells are wanted.
-    raster_step_deg : float, optional
-        Also count land cells per ``raster_step_deg`` block (a full pass).
+    raster_step_deg : float
+        Raster cell, degrees: a multiple of 1/120 that divides 2.
 
     Returns
     -------
-    scan : MaskScan
-    counts : numpy.ndarray of uint16 or None
-        Land cells per raster block, shape (180 / step, 360 / step), row 0 at 90 N.
+    compact : CompactMask
+    counts : numpy.ndarray of uint16, shape (180 / step, 360 / step)
+        Land cells per raster cell, row 0 at 90 N.
 
     Notes
     -----
-    Inflating the whole mask costs about 1.5 s of one core; the pass stops
-    after the last row it needs when no raster is wanted.
+    A few seconds of one core, most of it inflating 933 MB; at most two
+    bands of mask rows (about 20 MB) are held at a time.
     """
-    i_lat = np.asarray(i_lat, dtype=np.int64).reshape(-1)
-    i_lon = np.asarray(i_lon, dtype=np.int64).reshape(-1)
-    ocean = np.zeros(i_lat.shape, dtype=bool)
-    block = None if raster_step_deg is None else _raster_block(raster_step_deg)
-    last = -1
-    if i_lat.size:
-        last = int(i_lat.max())
-    if coast_rows is not None and coast_rows.any():
-        last = max(last, int(np.flatnonzero(coast_rows)[-1]) + 1)  # its lower neighbour too
-    stop = None if block is not None else last
-    if stop is not None and stop < 0:
-        empty = np.zeros(0, dtype=np.int64)
-        return MaskScan(ocean, empty, empty), None
-    order = np.argsort(i_lat, kind="stable")
-    sorted_lat = i_lat[order]
-    coast_lat, coast_lon, counts = [], [], []
-    prev_last_row = None
-    pending = None  # (row0, band, row before it): coast waits for the row after the band
+    block = _raster_block(raster_step_deg)
+    ocean0, flips, coasts, counts = [], [], [], []
+    prev_row = None  # packed last row of the band before
+    pending = None  # (row0, packed band, its West/East neighbours, packed row before it): its coast waits for the row after it
 
     def finish(item, next_row):
-        r0, band, before = item
-        if coast_rows is None:
-            return
-        rows = np.flatnonzero(coast_rows[r0:r0 + band.shape[0]])
-        if rows.size:
-            r, c = _coast_of_rows(before, band, next_row, rows)
-            coast_lat.append(r + r0)
-            coast_lon.append(c)
+        r0, packed, west, east, before = item
+        wet = np.zeros_like(packed)
+        wet[1:] = packed[:-1]
+        wet[:-1] |= packed[1:]
+        if before is not None:
+            wet[0] |= before
+        if next_row is not None:
+            wet[-1] |= next_row
+        wet |= west
+        wet |= east
+        wet &= ~packed
+        r, c = _bit_cells(wet)
+        coasts.append((r + r0, c))
 
-    for r0, band in _mask_bands(stop):
-        r1 = r0 + band.shape[0]
-        lo, hi = np.searchsorted(sorted_lat, [r0, r1])
-        sel = order[lo:hi]
-        ocean[sel] = band[i_lat[sel] - r0, i_lon[sel]]
-        if block is not None:
-            counts.append(_land_counts(band, block))
+    n_lon = 0
+    for r0, band in _mask_bands():
+        n_lon = band.shape[1]
+        packed = np.packbits(band, axis=1)
+        west, east = _packed_neighbours(packed)
+        flip = packed ^ west
+        flip[:, 0] &= 0x7F  # column 0 against the wrapped last column: not a flip
+        r, c = _bit_cells(flip)
+        flips.append((r + r0, c))
+        ocean0.append(band[:, 0].copy())
+        counts.append(_land_counts(band, block))
         if pending is not None:
-            finish(pending, band[0])
-        # A copy, so that the band itself can be freed once its coast is done.
-        pending = (r0, band, prev_last_row)
-        prev_last_row = band[-1].copy()
-    if pending is not None:
-        # None is right for the mask's last row; an early stop never needs the row below its last band.
-        finish(pending, None)
-    if coast_lat:
-        c_lat, c_lon = np.concatenate(coast_lat), np.concatenate(coast_lon).astype(np.int64)
-    else:
-        c_lat = c_lon = np.zeros(0, dtype=np.int64)
-    raster = np.concatenate(counts) if block is not None else None
-    return MaskScan(ocean, c_lat.astype(np.int64), c_lon), raster
+            finish(pending, packed[0])
+        pending = (r0, packed, west, east, prev_row)
+        prev_row = packed[-1].copy()
+    finish(pending, None)
+    ocean0 = np.concatenate(ocean0)
+    n_lat = ocean0.size
+    flip_r = np.concatenate([f[0] for f in flips])
+    coast_r = np.concatenate([f[0] for f in coasts])
+    compact = CompactMask(
+        n_lon=int(n_lon), ocean0=ocean0,
+        flip_off=_row_offsets(flip_r, n_lat), flip_col=np.concatenate([f[1] for f in flips]).astype(np.uint16),
+        coast_off=_row_offsets(coast_r, n_lat), coast_col=np.concatenate([f[1] for f in coasts]).astype(np.uint16))
+    return compact, np.concatenate(counts)
 
 
-def _raster_path(step_deg):
+def _cache_path(kind, *params):
     cache = cache_dir()
     if cache is None:
         return None
-    key = hashlib.sha256(repr((_RASTER_VERSION, mask_version(), float(step_deg))).encode()).hexdigest()[:16]
-    return cache / f"land-raster-{key}.npz"
+    key = hashlib.sha256(repr((_DERIVED_VERSION, mask_version(), kind) + params).encode()).hexdigest()[:16]
+    return cache / f"land-{kind}-{key}.npz"
 
 
-def _read_raster(step_deg):
-    path = _raster_path(step_deg)
+def _read(path):
     if path is None or not path.is_file():
         return None
     try:
         with np.load(path) as z:
-            return z["land_count"], int(z["block"])
-    except (OSError, KeyError, ValueError):
+            return {k: z[k] for k in z.files}
+    except (OSError, KeyError, ValueError, EOFError):
         return None  # unreadable cache entry: derive again and overwrite
 
 
-def store_raster(counts, step_deg):
-    """Keep a derived land-count raster in the disk cache (best effort)."""
-    path = _raster_path(step_deg)
+def _write(path, arrays):
     if path is None:
         return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez_compressed(tmp, land_count=counts, block=np.int64(_raster_block(step_deg)))
+        np.savez_compressed(tmp, **arrays)
         os.replace(tmp, path)
     except OSError:
         pass  # a read-only home is no reason to fail a run
 
 
-def raster_cached(step_deg=RASTER_STEP_DEG):
-    """Whether the disk cache holds the land raster of this step."""
-    return _read_raster(step_deg) is not None
+def _derive_and_store(raster_step_deg):
+    compact, counts = derive_from_mask(raster_step_deg)
+    _write(_cache_path("compact"), compact.to_arrays())
+    _write(_cache_path("raster", float(raster_step_deg)), {"land_count": counts})
+    return compact, counts
+
+
+@functools.lru_cache(maxsize=1)
+def compact_mask():
+    """The mask's :class:`CompactMask`: from the disk cache, else derived (and the default raster with it).
+
+    Kept for the process (a few tens of MB).
+    """
+    z = _read(_cache_path("compact"))
+    if z is not None:
+        try:
+            return CompactMask.from_arrays(z)
+        except KeyError:
+            pass
+    return _derive_and_store(RASTER_STEP_DEG)[0]
 
 
 @functools.lru_cache(maxsize=4)
@@ -363,17 +403,15 @@ def land_fraction_raster(step_deg=RASTER_STEP_DEG):
 
     Notes
     -----
-    The first call on a cold cache streams the whole mask (about 1.5 s, 20
-    MB); later ones read a small ``.npz``.
+    On a cold cache the first call streams the whole mask (a few seconds,
+    about 20 MB); later ones read a small ``.npz``.
     """
     block = _raster_block(step_deg)
-    cached = _read_raster(step_deg)
-    if cached is not None and cached[1] == block:
-        counts = cached[0]
-    else:
-        _, counts = scan_mask(raster_step_deg=step_deg)
-        store_raster(counts, step_deg)
-    land = (counts[::-1].astype(np.float32) / np.float32(block * block))
+    z = _read(_cache_path("raster", float(step_deg)))
+    counts = None if z is None else z.get("land_count")
+    if counts is None or counts.shape != (180 * 120 // block, 360 * 120 // block):
+        counts = _derive_and_store(step_deg)[1]
+    land = counts[::-1].astype(np.float32) / np.float32(block * block)
     lat = np.arange(-90.0 + step_deg / 2, 90.0, step_deg)
     lon = np.arange(-180.0 + step_deg / 2, 180.0, step_deg)
     return lat, lon, land
