@@ -113,12 +113,27 @@ def epochs_table(trace):
     }
 
 
+def _arrow_array(values):
+    """Arrow array of a numeric numpy column, sharing its buffer.
+
+    ``pa.array`` would import pandas (about 0.7 s) just to ask whether the
+    column is a pandas object; the file written is byte-identical.
+    """
+    import pyarrow as pa
+
+    v = np.ascontiguousarray(values)
+    if v.ndim != 1 or v.dtype.kind not in "iuf":
+        return pa.array(v)
+    return pa.Array.from_buffers(pa.from_numpy_dtype(v.dtype), v.size, [None, pa.py_buffer(v)])
+
+
 def write_epochs_parquet(trace, path):
+    """``epochs.parquet``: the columns of :func:`epochs_table`."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     cols = epochs_table(trace)
-    table = pa.table({k: pa.array(v) for k, v in cols.items()})
+    table = pa.Table.from_arrays([_arrow_array(v) for v in cols.values()], names=list(cols))
     pq.write_table(table, str(path))
 
 
