@@ -71,22 +71,25 @@ def test_coast_cells_match_the_mask(compact):
     assert compact.coast_off[-1] == compact.coast_col.size and compact.flip_off[-1] == compact.flip_col.size
 
 
-def test_raster_is_the_land_fraction_of_each_block():
-    lat, lon, land = landmask.land_fraction_raster(0.25)
-    assert land.shape == (720, 1440) and lat.shape == (720,) and lon.shape == (1440,)
-    assert lat[0] == pytest.approx(-89.875) and lon[0] == pytest.approx(-179.875)
-    for bi in (0, 40, 360, 500, 719):  # raster row 0 is the South Pole, mask row 0 the North Pole
-        r0 = (719 - bi) * 30
-        want = 1.0 - MASK[r0:r0 + 30].reshape(30, 1440, 30).mean(axis=(0, 2))
+@pytest.mark.parametrize("step_deg", [0.2, 1.0])
+def test_raster_is_the_land_fraction_of_each_block(step_deg):
+    lat, lon, land = landmask.land_fraction_raster(step_deg)
+    block = round(step_deg * 120)
+    n_r, n_c = N_LAT // block, N_LON // block
+    assert land.shape == (n_r, n_c) and lat.shape == (n_r,) and lon.shape == (n_c,)
+    assert lat[0] == pytest.approx(-90 + step_deg / 2) and lon[0] == pytest.approx(-180 + step_deg / 2)
+    for bi in (0, n_r // 9, n_r // 2, n_r * 2 // 3, n_r - 1):  # raster row 0 is the South Pole, mask row 0 the North Pole
+        r0 = (n_r - 1 - bi) * block
+        want = 1.0 - MASK[r0:r0 + block].reshape(block, n_c, block).mean(axis=(0, 2))
         np.testing.assert_allclose(land[bi], want, rtol=0, atol=1e-6)
     assert 0.25 < land.mean() < 0.35  # land is about 29 % of the sphere, more of the equal-angle grid
 
 
 def test_derived_products_are_read_back_from_the_disk_cache(tmp_path, monkeypatch, compact):
     monkeypatch.setenv("SATQNET_CACHE_DIR", str(tmp_path))
-    counts = (1.0 - MASK[::30, ::30]).astype(np.uint16)  # any raster of the right shape
+    counts = (1 - MASK[::24, ::24]).astype(np.uint16)  # any raster of the 0.2-degree shape
     landmask._write(landmask._cache_path("compact"), compact.to_arrays())
-    landmask._write(landmask._cache_path("raster", 0.25), {"land_count": counts})
+    landmask._write(landmask._cache_path("raster", 0.2), {"land_count": counts})
 
     def no_pass(*args, **kwargs):
         raise AssertionError("the mask was streamed although the cache holds its products")
@@ -97,8 +100,8 @@ def test_derived_products_are_read_back_from_the_disk_cache(tmp_path, monkeypatc
     try:
         again = landmask.compact_mask()
         assert all(np.array_equal(again.to_arrays()[k], v) for k, v in compact.to_arrays().items())
-        _, _, land = landmask.land_fraction_raster(0.25)
-        assert np.array_equal(land, counts[::-1] / np.float32(900))
+        _, _, land = landmask.land_fraction_raster(0.2)
+        assert np.array_equal(land, counts[::-1] / np.float32(576))
         # A damaged entry is derived again, not trusted.
         landmask._cache_path("compact").write_bytes(b"not an npz")
         landmask.compact_mask.cache_clear()
@@ -110,8 +113,9 @@ def test_derived_products_are_read_back_from_the_disk_cache(tmp_path, monkeypatc
 
 
 def test_raster_step_must_tile_the_mask():
-    with pytest.raises(ValueError, match="step_deg"):
-        landmask.land_fraction_raster(0.3)
+    for bad in (0.3, 0.25, 0.0, -0.2):
+        with pytest.raises(ValueError, match="step_deg"):
+            landmask.land_fraction_raster(bad)
 
 
 @pytest.fixture(scope="module")

@@ -43,8 +43,9 @@ __all__ = [
 ]
 
 MASK_CELL_DEG = 1.0 / 120.0  # GLOBE cell, 30 arc-seconds (about 0.93 km)
-# Station-map raster: finer than a pixel of the 11-inch, 110-dpi map (0.37 deg).
-RASTER_STEP_DEG = 0.25
+# Station-map raster: finer than a pixel of the 11-inch, 110-dpi map (0.37 deg);
+# 24 cells = 3 bytes of a bit-packed row.
+RASTER_STEP_DEG = 0.2
 # Bump when a derived product changes: it keys the disk cache.
 _DERIVED_VERSION = 1
 
@@ -190,19 +191,17 @@ def _bit_cells(bits):
     return r[j], w[j].astype(np.int64) * 64 + bit
 
 
-def _land_counts(band, block):
-    """Land cells per ``block x block`` block of a band, uint16."""
-    k, n_lon = band.shape
-    # Sum the block's rows first (long contiguous adds), then the columns of the much smaller result.
-    ocean = band.view(np.uint8).reshape(k // block, block, n_lon).sum(axis=1, dtype=np.uint16)
-    ocean = ocean.reshape(k // block, n_lon // block, block).sum(axis=2, dtype=np.uint16)
-    return (block * block - ocean).astype(np.uint16)
+def _land_counts(packed, block):
+    """Land cells per ``block x block`` block of a bit-packed band (``block`` a multiple of 8), uint16."""
+    k, n_bytes = packed.shape
+    ocean = np.bitwise_count(packed).reshape(k // block, block, n_bytes // (block // 8), block // 8)
+    return (block * block - ocean.sum(axis=(1, 3), dtype=np.uint16)).astype(np.uint16)
 
 
 def _raster_block(step_deg):
     block = float(step_deg) / MASK_CELL_DEG
-    if not step_deg > 0 or abs(block - round(block)) > 1e-9 or _BAND_ROWS % round(block):
-        raise ValueError(f"raster step_deg must be a multiple of 1/120 deg that divides 2 deg, got {step_deg!r}")
+    if not step_deg > 0 or abs(block - round(block)) > 1e-9 or round(block) % 8 or _BAND_ROWS % round(block):
+        raise ValueError(f"raster step_deg must be a multiple of 1/15 deg that divides 2 deg, got {step_deg!r}")
     return int(round(block))
 
 
@@ -271,7 +270,7 @@ def derive_from_mask(raster_step_deg=RASTER_STEP_DEG):
     Parameters
     ----------
     raster_step_deg : float
-        Raster cell, degrees: a multiple of 1/120 that divides 2.
+        Raster cell, degrees: a multiple of 1/15 (8 mask cells) that divides 2.
 
     Returns
     -------
@@ -314,7 +313,7 @@ def derive_from_mask(raster_step_deg=RASTER_STEP_DEG):
         r, c = _bit_cells(flip)
         flips.append((r + r0, c))
         ocean0.append(band[:, 0].copy())
-        counts.append(_land_counts(band, block))
+        counts.append(_land_counts(packed, block))
         if pending is not None:
             finish(pending, packed[0])
         pending = (r0, packed, west, east, prev_row)
@@ -390,7 +389,7 @@ def land_fraction_raster(step_deg=RASTER_STEP_DEG):
     Parameters
     ----------
     step_deg : float
-        Cell size, degrees: a multiple of 1/120 that divides 2 (e.g. 0.25).
+        Cell size, degrees: a multiple of 1/15 (8 mask cells) that divides 2 (e.g. 0.2).
 
     Returns
     -------
