@@ -71,7 +71,7 @@ def test_coast_cells_match_the_mask(compact):
     assert compact.coast_off[-1] == compact.coast_col.size and compact.flip_off[-1] == compact.flip_col.size
 
 
-@pytest.mark.parametrize("step_deg", [0.2, 1.0])
+@pytest.mark.parametrize("step_deg", [landmask.RASTER_STEP_DEG, 0.2, 1.0])
 def test_raster_is_the_land_fraction_of_each_block(step_deg):
     lat, lon, land = landmask.land_fraction_raster(step_deg)
     block = round(step_deg * 120)

@@ -43,9 +43,10 @@ __all__ = [
 ]
 
 MASK_CELL_DEG = 1.0 / 120.0  # GLOBE cell, 30 arc-seconds (about 0.93 km)
-# Station-map raster: finer than a pixel of the 11-inch, 110-dpi map (0.37 deg);
-# 24 cells = 3 bytes of a bit-packed row.
-RASTER_STEP_DEG = 0.2
+# Station-map raster, 20 arc-minutes (40 cells = 5 bytes of a packed row): just
+# finer than a pixel of the 11-inch, 110-dpi map (0.37 deg). Finer costs
+# matplotlib about 75 bytes of memory per cell when it draws the image.
+RASTER_STEP_DEG = 1.0 / 3.0
 # Bump when a derived product changes: it keys the disk cache.
 _DERIVED_VERSION = 1
 
@@ -389,7 +390,7 @@ def land_fraction_raster(step_deg=RASTER_STEP_DEG):
     Parameters
     ----------
     step_deg : float
-        Cell size, degrees: a multiple of 1/15 (8 mask cells) that divides 2 (e.g. 0.2).
+        Cell size, degrees: a multiple of 1/15 (8 mask cells) that divides 2 (e.g. 1/3 or 0.2).
 
     Returns
     -------
@@ -411,6 +412,7 @@ def land_fraction_raster(step_deg=RASTER_STEP_DEG):
     if counts is None or counts.shape != (180 * 120 // block, 360 * 120 // block):
         counts = _derive_and_store(step_deg)[1]
     land = counts[::-1].astype(np.float32) / np.float32(block * block)
-    lat = np.arange(-90.0 + step_deg / 2, 90.0, step_deg)
-    lon = np.arange(-180.0 + step_deg / 2, 180.0, step_deg)
+    step = block * MASK_CELL_DEG
+    lat = -90.0 + (np.arange(land.shape[0]) + 0.5) * step
+    lon = -180.0 + (np.arange(land.shape[1]) + 0.5) * step
     return lat, lon, land
