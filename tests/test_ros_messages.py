@@ -45,7 +45,7 @@ def test_round_trip_is_exact(dtype, n):
     stamp = Time(sec=1767225600, nanosec=5)
     msg = m.to_cloud(table, stamp)
     assert (msg.height, msg.width, msg.point_step) == (1, n, dtype.itemsize)
-    assert msg.header.frame_id == "earth_fixed" and msg.header.stamp == stamp
+    assert msg.header.frame_id == "earth" and msg.header.stamp == stamp
     assert [f.name for f in msg.fields] == list(dtype.names)
     assert [f.offset for f in msg.fields] == [dtype.fields[k][1] for k in dtype.names]
     back = m.from_cloud(msg, dtype)
@@ -56,9 +56,20 @@ def test_round_trip_is_exact(dtype, n):
 def test_float64_ecef_keeps_millimetres():
     # float32 would round 6 371 000.001 m to the nearest 0.5 m
     t = np.zeros(1, m.SATELLITE_DTYPE)
-    t["x"] = 6_371_000.001
+    m.set_ecef_m(t, np.array([[6_371_000.001, -1.25e6, 7.0e6 + 0.003]]))
     back = m.from_cloud(m.to_cloud(t, Time()), m.SATELLITE_DTYPE)
-    assert back["x"][0] == 6_371_000.001
+    assert m.ecef_m(back).tolist() == [[6_371_000.001, -1.25e6, 7.0e6 + 0.003]]
+    assert back["x"][0] == np.float32(6_371_000.001)  # the RViz copy: the float32 rounding
+
+
+@pytest.mark.parametrize("dtype", [m.SATELLITE_DTYPE, m.STATION_DTYPE])
+def test_position_clouds_have_float32_xyz_for_rviz(dtype):
+    # rviz_default_plugins' XYZPCTransformer needs x, y, z of type FLOAT32
+    msg = m.to_cloud(np.zeros(2, dtype), Time())
+    by_name = {f.name: f for f in msg.fields}
+    assert [by_name[a].datatype for a in "xyz"] == [PointField.FLOAT32] * 3
+    assert [by_name[a + "64"].datatype for a in "xyz"] == [PointField.FLOAT64] * 3
+    assert msg.header.frame_id == "earth"
 
 
 def test_field_datatypes_follow_point_field_codes():

@@ -16,7 +16,8 @@ from satqnet_core.engine import LinkService
 from satqnet_core.scenario import Scenario
 
 from . import common
-from .messages import EDGE_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, MessageError, SimTime, from_cloud, to_cloud
+from .messages import (EDGE_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, MessageError, SimTime, ecef_m, from_cloud,
+                       set_ecef_m, to_cloud)
 
 __all__ = ["LinkServiceNode", "station_table", "edge_table", "main"]
 
@@ -28,9 +29,7 @@ def station_table(scenario):
     t["id"] = np.arange(scenario.n_stations)
     t["lat_deg"] = st.lat_deg
     t["lon_deg"] = st.lon_deg
-    t["x"] = st.ecef_m[:, 0]
-    t["y"] = st.ecef_m[:, 1]
-    t["z"] = st.ecef_m[:, 2]
+    set_ecef_m(t, st.ecef_m)
     t["city"] = scenario.station_cities
     return t
 
@@ -83,11 +82,7 @@ class LinkServiceNode(Node):
             self.rejected += 1
             self.get_logger().error(f"satellites message rejected: {exc}", throttle_duration_sec=5.0)
             return
-        pos = self._pos
-        pos[:, 0] = rows["x"]
-        pos[:, 1] = rows["y"]
-        pos[:, 2] = rows["z"]
-        edges = self.link.edges(pos)
+        edges = self.link.edges(ecef_m(rows, self._pos))
         self._pub.publish(to_cloud(edge_table(edges), msg.header.stamp))
         self.published += 1
         self.last_k = k

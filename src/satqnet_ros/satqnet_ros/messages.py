@@ -11,8 +11,12 @@ view of ``msg.data``. No per-row Python loop either way.
 
 The ``*_DTYPE`` constants below are the topic contract (README "Topic
 contract"). Criteria are coded as :data:`CRITERION_CODE`; ECEF coordinates
-are float64 metres in the ``earth_fixed`` frame (float32 would resolve only
-about 0.5 m at the Earth's radius).
+are metres in the ``earth`` frame (REP 105). The ``satellites`` and
+``ground_stations`` tables carry each position twice: ``x, y, z`` float32,
+the fields RViz's ``xyz_pc_transformer`` needs to render the cloud, and
+``x64, y64, z64`` float64, the exact values the pipeline uses (float32
+resolves only about 0.5 m at the Earth's radius); write them with
+:func:`set_ecef_m`, read them with :func:`ecef_m`.
 
 Sim time: epoch k is stamped ``t_start + k*dt`` (UTC, as
 ``builtin_interfaces/Time``); :class:`SimTime` converts both ways in integer
@@ -42,6 +46,8 @@ __all__ = [
     "WAITS_DTYPE",
     "FORECAST_DTYPE",
     "MessageError",
+    "set_ecef_m",
+    "ecef_m",
     "metrics_dtype",
     "threshold_tag",
     "up_field_name",
@@ -51,15 +57,17 @@ __all__ = [
     "SimTime",
 ]
 
-FRAME_ID = "earth_fixed"  # ECEF (REP 103 "earth" convention): x to (0 N, 0 E), z to the north pole
+FRAME_ID = "earth"  # ECEF (REP 105 frame "earth"): x to (0 N, 0 E), z to the north pole
 
 CRITERIA = ("city", "lcc")
 CRITERION_CODE = {name: i for i, name in enumerate(CRITERIA)}
 
-SATELLITE_DTYPE = np.dtype([("x", "<f8"), ("y", "<f8"), ("z", "<f8"),
-                            ("shell", "<u4"), ("plane", "<u4"), ("slot", "<u4")])
-STATION_DTYPE = np.dtype([("id", "<u4"), ("lat_deg", "<f8"), ("lon_deg", "<f8"),
-                          ("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("city", "<u4")])
+# x, y, z first and float32: RViz renders a PointCloud2 only with FLOAT32 x/y/z
+_XYZ = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+_XYZ64 = [("x64", "<f8"), ("y64", "<f8"), ("z64", "<f8")]
+SATELLITE_DTYPE = np.dtype(_XYZ + [("shell", "<u4")] + _XYZ64 + [("plane", "<u4"), ("slot", "<u4")])
+STATION_DTYPE = np.dtype(_XYZ + [("id", "<u4")] + _XYZ64 + [("lat_deg", "<f8"), ("lon_deg", "<f8"),
+                                                            ("city", "<u4")])
 EDGE_DTYPE = np.dtype([("station_a", "<u4"), ("station_b", "<u4"), ("satellite", "<u4"),
                        ("rate_hz", "<f8")])
 WINDOW_DTYPE = np.dtype([("window_s", "<f8"), ("k", "<u4"), ("city_frac", "<f8"), ("lcc_frac", "<f8"),
@@ -88,6 +96,27 @@ _FIELD_TO_NP = {v: k for k, v in _NP_TO_FIELD.items()}
 
 class MessageError(ValueError):
     """A message that does not match the table it should carry."""
+
+
+def set_ecef_m(table, pos_m):
+    """Write (n, 3) ECEF positions (m) into a ``satellites``/``ground_stations`` table.
+
+    The float64 values go to ``x64, y64, z64`` unchanged, their float32
+    roundings to ``x, y, z``.
+    """
+    for i, axis in enumerate("xyz"):
+        table[axis + "64"] = pos_m[:, i]
+        table[axis] = pos_m[:, i]
+    return table
+
+
+def ecef_m(rows, out=None):
+    """(n, 3) float64 ECEF positions (m) of a ``satellites``/``ground_stations`` table."""
+    if out is None:
+        out = np.empty((rows.shape[0], 3), np.float64)
+    for i, axis in enumerate("xyz"):
+        out[:, i] = rows[axis + "64"]
+    return out
 
 
 def threshold_tag(theta):

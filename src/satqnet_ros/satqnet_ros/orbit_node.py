@@ -3,8 +3,8 @@
 Parameters -> :class:`satqnet_core.scenario.Scenario` -> on each /clock
 message on the epoch grid, the positions of epoch k from
 :meth:`Scenario.satellite_ecef_m` (MODEL.md s2), published as the
-``satellites`` table (x, y, z float64 metres in ``earth_fixed``; shell,
-plane, slot) stamped with the epoch's sim time.
+``satellites`` table (x, y, z float32 and x64, y64, z64 float64 metres in
+``earth``; shell, plane, slot) stamped with the epoch's sim time.
 
 Positions are propagated in blocks of ``block_epochs`` aligned exactly as
 the batch engine's (``run_trace`` blocks of 64), so both front-ends feed the
@@ -20,7 +20,7 @@ from sensor_msgs.msg import PointCloud2
 from satqnet_core.scenario import Scenario
 
 from . import common
-from .messages import SATELLITE_DTYPE, MessageError, SimTime, to_cloud
+from .messages import SATELLITE_DTYPE, MessageError, SimTime, set_ecef_m, to_cloud
 
 __all__ = ["OrbitNode", "main"]
 
@@ -93,11 +93,7 @@ class OrbitNode(Node):
             self.get_logger().warn(f"/clock epoch {k} outside the trace 0..{self.n_epochs - 1}: ignored",
                                    throttle_duration_sec=5.0)
             return
-        pos = self.positions_ecef_m(k)
-        t = self._table
-        t["x"] = pos[:, 0]
-        t["y"] = pos[:, 1]
-        t["z"] = pos[:, 2]
+        t = set_ecef_m(self._table, self.positions_ecef_m(k))
         self._pub.publish(to_cloud(t, self.sim.stamp(k)))
         self.published += 1
         self.last_k = k
