@@ -20,6 +20,7 @@ NODES = [
     "connectivity_node",
     "controller_node",
     "monitor",
+    "viz_node",
 ]
 
 
