@@ -53,14 +53,17 @@ class TopicTap(Node):
         Wall-clock period of the topic discovery.
     exclude : sequence of str
         Topics never tapped (e.g. the ones a replayer or this process publishes).
+    on_topic : callable, optional
+        ``on_topic(topic, type_name)`` when a topic is first tapped.
     **kwargs
         Passed to ``rclpy.node.Node`` (context, ...).
     """
 
     def __init__(self, sink, topics=None, twin_namespace="/" + common.NAMESPACE, discover_period_s=0.5,
-                 exclude=(), node_name="satqnet_tap", **kwargs):
+                 exclude=(), node_name="satqnet_tap", on_topic=None, **kwargs):
         super().__init__(node_name, **kwargs)
         self._sink = sink
+        self._on_topic = on_topic
         self._ns = twin_namespace
         self.wanted = None if topics is None else set(resolve_topics(topics, twin_namespace))
         self._exclude = set(exclude)
@@ -106,6 +109,8 @@ class TopicTap(Node):
             self._subs[name] = self.create_subscription(
                 cls, name, self._callback(name, type_name), self._qos(name), raw=True)
             added.append(name)
+            if self._on_topic is not None:
+                self._on_topic(name, type_name)
         return added
 
     def _callback(self, topic, type_name):

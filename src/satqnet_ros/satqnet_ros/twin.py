@@ -121,7 +121,7 @@ def _stop(procs, timeout_s=10.0):
 
 
 def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, controller=None, progress=True,
-             executor="events"):
+             executor="events", attachments=()):
     """Run the twin to the horizon and return its summary.
 
     Parameters
@@ -140,6 +140,12 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
     executor : {"events", "single"}
         rclpy executor of this process and of the node processes
         (``events``: rclpy's EventsExecutor, experimental in Jazzy).
+    attachments : sequence of callable
+        ``make(context) -> obj`` with ``obj.nodes`` (spun in this process's
+        executor) and ``obj.close()`` (called at the end): the recorder, the
+        viz node, the Foxglove server (``twin_extras.twin_attachments``).
+        They are made before the pipeline nodes, so a bad one stops the run
+        before it starts.
 
     Returns
     -------
@@ -174,9 +180,12 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
     context = rclpy.Context()
     rclpy.init(args=["satqnet_twin"], context=context)
     procs, nodes, tmp = [], [], None
+    extras = []
     bar = None
     rc = 1
     try:
+        for make in attachments:
+            extras.append(make(context))
         if processes:
             tmp = tempfile.TemporaryDirectory(prefix="satqnet_twin_")
             pfile = write_params_file(Path(tmp.name) / "twin_params.yaml", params)
@@ -189,7 +198,7 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
         ctl = ControllerNode(context=context, parameter_overrides=overrides_of("controller_node"))
         nodes.append(ctl)
         ex = make_executor(executor, context)
-        for n in nodes:
+        for n in nodes + [n for a in extras for n in a.nodes]:
             ex.add_node(n)
         bar = tqdm(total=ctl.n_epochs, desc="twin sim epochs", unit="epoch", disable=not progress,
                    mininterval=0.5, file=sys.stderr, dynamic_ncols=True)
@@ -203,6 +212,9 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
             if dead:
                 raise RuntimeError(f"node process exited with status {dead[0].returncode}: {dead[0].args[2]}")
         rc = int(ctl.done.result())
+        drain_until = time.monotonic() + (0.5 if extras else 0.0)
+        while time.monotonic() < drain_until:  # let recorders hear the last epoch's messages
+            ex.spin_once(timeout_sec=0.05)
         summary, run_path = ctl.summary, ctl.run_path
     finally:
         if bar is not None:
@@ -212,6 +224,10 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
             if close is not None:
                 close()
             n.destroy_node()
+        for a in extras:
+            a.close()
+            for n in a.nodes:
+                n.destroy_node()
         rclpy.try_shutdown(context=context)
         _stop(procs)
         if tmp is not None:
