@@ -217,3 +217,40 @@ def test_record_without_the_topic_is_one_line_exit_2(ros_domain_id, tmp_path):
         assert len(lines) == 1 and lines[0].startswith("satqnet record: error:"), r.stderr
         assert ("/satqnet/edges" in lines[0]) == bool(extra)
         assert not out.exists()
+
+
+def test_twin_with_record_and_markers_writes_every_topic(tmp_path, ros_domain_id):
+    import argparse
+
+    from satqnet_core.engine import run_trace
+    from satqnet_core.results import summarize
+    from satqnet_core.scenario import Scenario
+    from satqnet_ros.twin import run_twin
+    from satqnet_ros.twin_extras import add_twin_arguments, twin_attachments
+
+    p = argparse.ArgumentParser()
+    add_twin_arguments(p)
+    args = p.parse_args(["--record"])
+    out = tmp_path / "run"
+    res = run_twin(None, SMALL, out_dir=out, progress=False, executor="single",
+                   attachments=twin_attachments(args, out, None, SMALL))
+    assert res.returncode == 0
+    cfg = load_config(None, SMALL)
+    sc = Scenario.from_config(cfg)
+    counts = {"n_satellites": sc.n_satellites, "n_stations": sc.n_stations, "n_cities": sc.n_cities,
+              "period_s": sc.constellation.primary_period_s}
+    batch = summarize(run_trace(sc), cfg, counts)
+    strip = lambda s: {k: v for k, v in s.items() if k != "timing"}  # noqa: E731
+    assert strip(res.summary) == strip(batch)  # recording and markers change nothing
+    path = out / "twin.mcap"
+    kinds = mcap_channels(path)
+    assert {"/clock", "/satqnet/satellites", "/satqnet/edges", "/satqnet/metrics", "/satqnet/waits",
+            "/satqnet/waits/forecast", "/satqnet/ground_stations", "/satqnet/markers", "/diagnostics"} <= set(kinds)
+    assert kinds["/satqnet/markers"][0] == "visualization_msgs/msg/MarkerArray"
+    n = {}
+    ks = set()
+    for m in McapSource(path):
+        n[m.topic] = n.get(m.topic, 0) + 1
+        if m.topic == "/satqnet/metrics":
+            ks.add(int(messages.from_cloud(deserialize_message(m.data, PointCloud2))["k"][0]))
+    assert ks == set(range(sc.n_epochs)) and n["/satqnet/ground_stations"] == 1
