@@ -47,7 +47,7 @@ IN_ENV := source $(VENV)/bin/activate && \
 	export AMENT_PREFIX_PATH="$(CURDIR)/$(VENV)$${AMENT_PREFIX_PATH:+:$$AMENT_PREFIX_PATH}" && \
 	source install/setup.bash
 
-.PHONY: help venv build run test clean distclean
+.PHONY: help venv build browser run test clean distclean
 
 # The venv and the install space hold absolute paths (shebangs, symlinks): a
 # stamp written in another directory (a moved or copied tree) forces a remake.
@@ -98,8 +98,16 @@ $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
 run: $(BUILD_STAMP)
 	$(IN_ENV) && satqnet twin --processes $(ARGS)
 
+# Headless Chromium + chromedriver (Debian packages) for the browser test of
+# `satqnet view` (tests/test_viz_view.py); without root/apt the test is skipped.
+browser:
+	@if [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; then :; \
+	elif command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+	  apt-get update -qq && apt-get install -y -qq chromium chromium-driver; \
+	else echo "warning: no chromium/chromedriver and no root apt-get: the browser test will be skipped" >&2; fi
+
 # pytest exits 5 when it collected nothing: that is a failure here, not a pass.
-test: $(BUILD_STAMP)
+test: $(BUILD_STAMP) browser
 	$(IN_ENV) && export SATQNET_REQUIRE_INSTALL=1 && set +e && \
 	  python -m pytest -q -p no:cacheprovider $(TESTS) $(PYTEST_ARGS); rc=$$?; \
 	  if [ "$$rc" -eq 5 ]; then echo "error: pytest collected no tests" >&2; exit 1; fi; \

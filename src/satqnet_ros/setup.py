@@ -38,6 +38,7 @@ setup(
     maintainer_email="dev@satqnet.org",
     python_requires=">=3.11",
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
+    package_data={PACKAGE: ["web/*.html"]},  # the page of `satqnet view`
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
