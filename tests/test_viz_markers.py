@@ -171,3 +171,30 @@ def test_viz_node_markers_match_the_messages_of_their_epoch(rclpy_context, epoch
         ex.shutdown()
         for n in nodes:
             n.destroy_node()
+
+
+def test_marker_cdr_bytes_equal_rclpy_serialization(epoch):
+    pytest.importorskip("rclpy")
+    try:
+        import satqnet_ros  # noqa: F401
+    except ImportError:
+        sys.path.insert(0, str(REPO_ROOT / "src" / "satqnet_ros"))
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import deserialize_message, serialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from satqnet_ros.markers import marker_array, marker_array_cdr
+
+    def same(data, msg):
+        # padding bytes of rclpy's serializer are not zeroed: compare lengths and decoded messages
+        return len(data) == len(serialize_message(msg)) and deserialize_message(data, MarkerArray) == msg
+
+    sc, sat, e = epoch["sc"], epoch["sat"], epoch["edges"]
+    layers = scene.build_scene(sat, sc.constellation.shell_id, sc.stations.ecef_m, sc.station_cities,
+                               e.a, e.b, e.sat, e.rate_hz, epoch["range"], (int(e.a[0]), int(e.b[0])))
+    stamp = Time(sec=1767225630, nanosec=250_000_000)
+    for previous in ((), ("path", "old_layer")):
+        assert same(marker_array_cdr(layers, stamp, previous), marker_array(layers, stamp, previous))
+    empty = scene.build_scene(sat, sc.constellation.shell_id, sc.stations.ecef_m, sc.station_cities,
+                              e.a[:0], e.b[:0], e.sat[:0], e.rate_hz[:0], epoch["range"])
+    assert same(marker_array_cdr(empty, stamp, ("path",)), marker_array(empty, stamp, ("path",)))

@@ -9,7 +9,10 @@ metres, stamped with the epoch's sim time).
 The node only subscribes: its callbacks store the last few messages, all the
 decoding and marker building happen on the timer, and nothing it does is
 waited for by the controller, so it never holds back lockstep; at a fast
-lockstep it simply skips the epochs between two frames.
+lockstep it simply skips the epochs between two frames. A frame is written
+as CDR bytes from the numpy arrays (:func:`markers.marker_array_cdr`, about
+1 ms for the baseline), so the timer holds the executor it may share with the
+pipeline only briefly.
 """
 
 from collections import OrderedDict
@@ -24,7 +27,7 @@ from satqnet_core.scenario import Scenario
 from satqnet_core.scene import build_scene, pair_stations
 
 from . import common
-from .markers import marker_array
+from .markers import marker_array_cdr
 from .messages import EDGE_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, MessageError, ecef_m, from_cloud
 
 __all__ = ["VizNode", "QOS_MARKERS", "scene_of_messages", "main"]
@@ -125,7 +128,8 @@ class VizNode(Node):
             self._drawn_key = k
             self.get_logger().error(f"epoch not drawn: {exc}", throttle_duration_sec=5.0)
             return False
-        self._pub.publish(marker_array(layers, edge_msg.header.stamp, self._previous))
+        # serialized straight from the arrays: ~1 ms instead of ~300 ms of per-point message objects
+        self._pub.publish(marker_array_cdr(layers, edge_msg.header.stamp, self._previous))
         self._previous = tuple(layer.name for layer in layers)
         self._drawn_key = k
         self.last_stamp = edge_msg.header.stamp
