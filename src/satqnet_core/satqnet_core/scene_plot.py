@@ -1,6 +1,6 @@
 """A still picture of :func:`satqnet_core.scene.build_scene` layers (what RViz/Foxglove show of ``markers``).
 
-Matplotlib 3D, orthographic, the same colours and layers as the markers; for
+Orthographic projection drawn with matplotlib, the same colours and layers as the markers; for
 the README and for a look without a ROS display. ``python -m
 satqnet_core.scene_plot --out markers.png [--epoch K] [--pair A B]`` draws an
 epoch of the baseline.
@@ -15,54 +15,67 @@ from .earth import R_EARTH_M
 
 __all__ = ["plot_scene"]
 
-_DRAW = {"satellites": 3, "stations": 1.0, "cities": 9, "lcc": 30, "city_component": 50}
+_DRAW = {"satellites": 5, "stations": 1.0, "cities": 9, "lcc": 30, "city_component": 50}
 _RINGS = ("lcc", "city_component")  # highlights drawn as rings around the stations
 
 
-def plot_scene(layers, path, elev_deg=40.0, azim_deg=5.0, title=None):
-    """Write a PNG of the layers, seen from (elev_deg, azim_deg); returns the path."""
+def _basis(elev_deg, azim_deg):
+    """View direction (towards the viewer) and the screen's right/up unit vectors, ECEF."""
+    el, az = np.radians(elev_deg), np.radians(azim_deg)
+    view = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    right = np.array([-np.sin(az), np.cos(az), 0.0])
+    return view, right, np.cross(view, right)
+
+
+def plot_scene(layers, path, elev_deg=40.0, azim_deg=5.0, title=None, zoom=1.15):
+    """Write a PNG of the layers in orthographic view from (elev_deg, azim_deg); returns the path.
+
+    Points behind the Earth (or on its far side, for the ground) are not drawn.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Circle
 
-    fig = plt.figure(figsize=(9, 9), dpi=110, facecolor="#10141c")
-    ax = fig.add_subplot(projection="3d", proj_type="ortho", facecolor="#10141c")
-    view = np.array([np.cos(np.radians(elev_deg)) * np.cos(np.radians(azim_deg)),
-                     np.cos(np.radians(elev_deg)) * np.sin(np.radians(azim_deg)), np.sin(np.radians(elev_deg))])
+    view, right, up = _basis(elev_deg, azim_deg)
 
-    def front(p):  # the visible hemisphere: matplotlib does not hide what the Earth covers
-        return p @ view > -0.05 * R_EARTH_M
+    def screen(p):
+        return np.column_stack([p @ right, p @ up]) / R_EARTH_M
 
-    u, v = np.mgrid[0:2 * np.pi:60j, 0:np.pi:30j]
+    def visible(p):
+        depth = p @ view
+        uv = screen(p)
+        return (depth > 0) | (np.hypot(uv[:, 0], uv[:, 1]) > 1.0)
+
+    fig, ax = plt.subplots(figsize=(9, 9), dpi=110, facecolor="#10141c")
+    ax.set_facecolor("#10141c")
     for layer in layers:
-        pts = layer.points_m
+        pts = np.asarray(layer.points_m, np.float64)
         if layer.kind == "sphere":
-            r = layer.scale_m / 2
-            ax.plot_surface(r * np.cos(u) * np.sin(v), r * np.sin(u) * np.sin(v), r * np.cos(v),
-                            color=tuple(layer.colors[0]), shade=True, linewidth=0)
+            ax.add_patch(Circle((0, 0), layer.scale_m / 2 / R_EARTH_M, color=tuple(layer.colors[0]), zorder=0))
         elif layer.kind == "sphere_list" and len(pts):
-            keep = front(pts)
+            keep = visible(pts)
+            uv = screen(pts[keep])
             if layer.name in _RINGS:
-                ax.scatter(pts[keep, 0], pts[keep, 1], pts[keep, 2], facecolors="none",
-                           edgecolors=layer.colors[keep][:, :3], linewidths=0.6, s=_DRAW[layer.name],
-                           depthshade=False)
+                ax.scatter(uv[:, 0], uv[:, 1], facecolors="none", edgecolors=layer.colors[keep][:, :3],
+                           linewidths=0.6, s=_DRAW[layer.name], zorder=2)
             else:
-                ax.scatter(pts[keep, 0], pts[keep, 1], pts[keep, 2], c=layer.colors[keep],
-                           s=_DRAW.get(layer.name, 4), depthshade=False)
+                ax.scatter(uv[:, 0], uv[:, 1], c=layer.colors[keep], s=_DRAW.get(layer.name, 4), linewidths=0,
+                           zorder=3 if layer.name == "satellites" else 2)
         elif layer.kind == "line_list" and len(pts):
             a, b = pts[0::2], pts[1::2]
-            keep = front(a) & front(b)
-            for p, q, c in zip(a[keep], b[keep], layer.colors[0::2][keep]):
-                ax.plot(*zip(p, q), color=c, lw=1.1)
+            keep = visible(a) & visible(b)
+            segs = np.stack([screen(a[keep]), screen(b[keep])], axis=1)
+            ax.add_collection(LineCollection(segs, colors=layer.colors[0::2][keep], linewidths=1.0, zorder=1))
         elif layer.kind == "line_strip" and len(pts) > 1:
-            ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], color=tuple(layer.colors[0]), lw=3.0)
-    lim = 0.62 * R_EARTH_M  # zoomed on the visible face
+            uv = screen(pts)
+            ax.plot(uv[:, 0], uv[:, 1], color=tuple(layer.colors[0]), lw=2.5, zorder=4)
+    lim = 1.2 / zoom
     ax.set_xlim(-lim, lim)
-    ax.set_ylim(-lim, lim)
-    ax.set_zlim(-lim, lim)
-    ax.set_box_aspect((1, 1, 1))
-    ax.view_init(elev=elev_deg, azim=azim_deg)
+    ax.set_ylim(-lim + 0.2, lim + 0.2)
+    ax.set_aspect("equal")
     ax.set_axis_off()
     if title:
         ax.set_title(title, color="#dde3ec")
