@@ -185,7 +185,8 @@ def test_replay_drives_a_connectivity_node_to_the_recorded_metrics(recording, rc
     probe.create_subscription(PointCloud2, "/satqnet/metrics", got.append, common.QOS_TABLE)
     env = child_env()
     proc = subprocess.Popen([sys.executable, "-m", "satqnet_ros.cli_replay", "replay", str(recording["path"]),
-                             "--topics", "/satqnet/edges", "--delay", "2"],
+                             "--topics", "/satqnet/edges", "--wait-subscribers", "--delay", "60",
+                             "--rate", "0.2"],  # a margin over the depth-1 edges subscription
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert spin_until(ex, lambda: len(got) >= N_EPOCHS or proc.poll() is not None and len(got) >= N_EPOCHS,

@@ -25,6 +25,8 @@ def register(subparsers, add_config_args=None):
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these (absolute) topics")
     p.add_argument("--delay", type=float, default=1.0, metavar="S",
                    help="wall seconds between creating the publishers and the first message (default 1)")
+    p.add_argument("--wait-subscribers", action="store_true",
+                   help="start as soon as every replayed topic has a subscriber (--delay: the longest wait)")
     p.set_defaults(func=cmd_replay)
     return p
 
@@ -40,7 +42,7 @@ def cmd_replay(args):
     context = ros_context("satqnet_replay")
     try:
         res = replay(args.file, context=context, rate=None if args.fast else args.rate, topics=args.topics,
-                     start_delay_s=max(0.0, args.delay))
+                     start_delay_s=max(0.0, args.delay), wait_subscribers=args.wait_subscribers)
     finally:
         rclpy.try_shutdown(context=context)
     print(f"replayed {res.published} messages on {len(res.topics)} topics from {args.file}")

@@ -79,9 +79,12 @@ class FoxgloveServer:
     context : rclpy.Context, optional
     topics : sequence of str, optional
         Only these twin topics (default all).
+    tap : TopicTap, optional
+        Be one more sink of this tap (e.g. the recorder's) instead of making one.
     """
 
-    def __init__(self, host=DEFAULT_HOST, port=DEFAULT_PORT, allow_remote=False, context=None, topics=None):
+    def __init__(self, host=DEFAULT_HOST, port=DEFAULT_PORT, allow_remote=False, context=None, topics=None,
+                 tap=None):
         import foxglove
 
         if port:
@@ -102,8 +105,11 @@ class FoxgloveServer:
         self.port = self.server.port
         self._metrics = foxglove.Channel(LIVE_METRICS, schema={"type": "object"}, context=self._fox)
         self._forecast = foxglove.Channel(LIVE_FORECAST, schema={"type": "object"}, context=self._fox)
-        self.tap = TopicTap(self._sink, topics=topics, node_name="satqnet_foxglove", context=context,
-                            on_topic=self._channel)  # advertised as soon as discovered
+        self._own_tap = tap is None
+        if tap is None:
+            tap = TopicTap(None, topics=topics, node_name="satqnet_foxglove", context=context)
+        tap.add_sink(self._sink, on_topic=self._channel)  # channels advertised as soon as discovered
+        self.tap = tap
         self._timer = common.WallTimer.create(self.tap, 0.2, self._flush_resends)
 
     @property
@@ -144,7 +150,8 @@ class FoxgloveServer:
 
     @property
     def nodes(self):
-        return [self.tap]
+        """Nodes to spin (none when the tap is someone else's)."""
+        return [self.tap] if self._own_tap else []
 
     def close(self):
         """Stop the server and the tap."""

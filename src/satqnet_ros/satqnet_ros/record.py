@@ -137,15 +137,19 @@ class Recording:
         return path
 
 
-def start_recording(path, context=None, topics=None, exclude=(), chunk_size=1 << 20):
+def start_recording(path, context=None, topics=None, exclude=(), chunk_size=1 << 20, tap=None):
     """A :class:`Recording` of the twin's topics into ``path`` (add ``.tap`` to an executor).
 
     ``satqnet twin --record FILE`` adds the tap to the twin's executor;
-    ``satqnet record`` spins it alone.
+    ``satqnet record`` spins it alone. With ``tap``, the recorder becomes one
+    more sink of that tap (``topics``/``exclude`` are the tap's).
     """
     holder = {}
     rec = McapRecorder(path, latched=lambda topic: holder["tap"].latched(topic), chunk_size=chunk_size)
-    tap = TopicTap(rec, topics=topics, exclude=exclude, node_name="satqnet_recorder", context=context)
+    if tap is None:
+        tap = TopicTap(rec, topics=topics, exclude=exclude, node_name="satqnet_recorder", context=context)
+    else:
+        tap.add_sink(rec)
     holder["tap"] = tap
     return Recording(tap=tap, recorder=rec)
 
@@ -282,7 +286,8 @@ def replay_publishers(node, messages_topics):
     return pubs
 
 
-def replay(path, context=None, rate=1.0, topics=None, start_delay_s=1.0, spin=None, progress=None):
+def replay(path, context=None, rate=1.0, topics=None, start_delay_s=1.0, spin=None, progress=None,
+           wait_subscribers=False):
     """Publish the messages of an MCAP file.
 
     Parameters
@@ -302,6 +307,9 @@ def replay(path, context=None, rate=1.0, topics=None, start_delay_s=1.0, spin=No
         on a node of the caller); default: sleep.
     progress : callable, optional
         ``progress(n_published)`` every 1000 messages.
+    wait_subscribers : bool
+        End the start delay as soon as every topic has a subscriber
+        (``start_delay_s`` is then the longest wait).
 
     Returns
     -------
@@ -331,6 +339,8 @@ def replay(path, context=None, rate=1.0, topics=None, start_delay_s=1.0, spin=No
         wait = spin or time.sleep
         t_end = time.monotonic() + start_delay_s
         while time.monotonic() < t_end:
+            if wait_subscribers and all(p.get_subscription_count() > 0 for p in pubs.values()):
+                break
             wait(min(0.05, max(0.0, t_end - time.monotonic())))
         counts = dict.fromkeys(kinds, 0)
         t0_wall = time.monotonic()

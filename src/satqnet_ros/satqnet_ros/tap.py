@@ -5,7 +5,9 @@ namespace, plus ``/clock`` and ``/diagnostics``, or an explicit list),
 subscribes to each one raw (CDR bytes, no deserialization) with a QoS that
 matches its publishers (transient-local where every publisher offers it, so
 the latched ``ground_stations`` table arrives; reliable, keep-last 1000)
-and hands each message to ``sink(topic, type_name, data, log_time_ns)``.
+and hands each message to every ``sink(topic, type_name, data, log_time_ns)``
+(one tap serves the recorder and the Foxglove server together: one set of
+subscriptions, one callback per message).
 It only subscribes, so it adds no wait to the lockstep loop; discovery runs on
 a wall-clock timer, so topics that appear later are picked up too.
 """
@@ -18,9 +20,26 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from . import common
 from .msgdefs import MessageTypeError, message_class
 
-__all__ = ["GLOBAL_TOPICS", "TopicTap", "resolve_topics", "twin_topic"]
+__all__ = ["GLOBAL_TOPICS", "TWIN_TOPICS", "TopicTap", "resolve_topics", "twin_topic"]
 
 GLOBAL_TOPICS = ("/clock", "/diagnostics")
+_CLOUD = "sensor_msgs/msg/PointCloud2"
+# The topic contract (README): name relative to the namespace -> (type, latched). A tap given
+# these subscribes at once, before any publisher exists, so a run started right after misses
+# no epoch waiting for discovery.
+TWIN_TOPICS = {
+    "/clock": ("rosgraph_msgs/msg/Clock", False),
+    "satellites": (_CLOUD, False),
+    "ground_stations": (_CLOUD, True),
+    "edges": (_CLOUD, False),
+    "metrics": (_CLOUD, False),
+    "metrics/windows": (_CLOUD, False),
+    "metrics/accumulation": (_CLOUD, False),
+    "waits": (_CLOUD, False),
+    "waits/forecast": (_CLOUD, False),
+    "markers": ("visualization_msgs/msg/MarkerArray", False),
+    "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", False),
+}
 _DEPTH = 1000
 
 
@@ -42,9 +61,9 @@ class TopicTap(Node):
 
     Parameters
     ----------
-    sink : callable
+    sink : callable or None
         ``sink(topic, type_name, data: bytes, log_time_ns: int)``, called in
-        the executor's thread for every message.
+        the executor's thread for every message; more with :meth:`add_sink`.
     topics : sequence of str, optional
         Only these (absolute or relative to ``twin_namespace``); default all
         twin topics.
@@ -55,27 +74,45 @@ class TopicTap(Node):
         Topics never tapped (e.g. the ones a replayer or this process publishes).
     on_topic : callable, optional
         ``on_topic(topic, type_name)`` when a topic is first tapped.
+    known : dict, optional
+        ``{topic: (type_name, latched)}`` subscribed at once, without waiting
+        for a publisher (e.g. :data:`TWIN_TOPICS`); others are still discovered.
     **kwargs
         Passed to ``rclpy.node.Node`` (context, ...).
     """
 
     def __init__(self, sink, topics=None, twin_namespace="/" + common.NAMESPACE, discover_period_s=0.5,
-                 exclude=(), node_name="satqnet_tap", on_topic=None, **kwargs):
+                 exclude=(), node_name="satqnet_tap", on_topic=None, known=None, **kwargs):
         super().__init__(node_name, **kwargs)
-        self._sink = sink
-        self._on_topic = on_topic
+        self._sinks = []
+        self._on_topics = []
         self._ns = twin_namespace
         self.wanted = None if topics is None else set(resolve_topics(topics, twin_namespace))
         self._exclude = set(exclude)
         self.types = {}
         self.counts = {}
         self._subs = {}
+        if sink is not None:
+            self.add_sink(sink, on_topic)
+        for name, (type_name, latched) in (known or {}).items():
+            name = resolve_topics([name], twin_namespace)[0]
+            if name not in self._exclude and (self.wanted is None or name in self.wanted):
+                self._subscribe(name, type_name, latched)
         self.discover()
         self._timer = common.WallTimer.create(self, discover_period_s, self.discover)
 
-    def _qos(self, topic):
+    def add_sink(self, sink, on_topic=None):
+        """Also hand every message to ``sink``; ``on_topic`` hears the topics tapped so far at once."""
+        self._sinks.append(sink)
+        if on_topic is not None:
+            self._on_topics.append(on_topic)
+            for name, type_name in self.types.items():
+                on_topic(name, type_name)
+
+    def _qos(self, topic, latched=None):
         pubs = self.get_publishers_info_by_topic(topic)
-        latched = bool(pubs) and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
+        if latched is None:
+            latched = bool(pubs) and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
         reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_DEPTH,
                           reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
@@ -98,28 +135,33 @@ class TopicTap(Node):
                 continue
             if not self.get_publishers_info_by_topic(name):
                 continue
-            try:
-                cls = message_class(types[0])
-            except MessageTypeError as exc:
-                self.get_logger().warn(f"{name}: {exc}; not tapped", throttle_duration_sec=30.0)
-                continue
-            type_name = types[0]
-            self.types[name] = type_name
-            self.counts[name] = 0
-            self._subs[name] = self.create_subscription(
-                cls, name, self._callback(name, type_name), self._qos(name), raw=True)
-            added.append(name)
-            if self._on_topic is not None:
-                self._on_topic(name, type_name)
+            if self._subscribe(name, types[0]):
+                added.append(name)
         return added
 
+    def _subscribe(self, name, type_name, latched=None):
+        try:
+            cls = message_class(type_name)
+        except MessageTypeError as exc:
+            self.get_logger().warn(f"{name}: {exc}; not tapped", throttle_duration_sec=30.0)
+            return False
+        self.types[name] = type_name
+        self.counts[name] = 0
+        self._subs[name] = self.create_subscription(
+            cls, name, self._callback(name, type_name), self._qos(name, latched), raw=True)
+        for on_topic in self._on_topics:
+            on_topic(name, type_name)
+        return True
+
     def _callback(self, topic, type_name):
-        sink = self._sink
+        sinks = self._sinks
         counts = self.counts
 
         def on_message(data):
             counts[topic] += 1
-            sink(topic, type_name, data, time.time_ns())
+            t_ns = time.time_ns()
+            for sink in sinks:
+                sink(topic, type_name, data, t_ns)
 
         return on_message
 

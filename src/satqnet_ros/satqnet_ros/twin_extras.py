@@ -68,21 +68,24 @@ def twin_attachments(args, run_dir, config_file=None, overrides=()):
             node = VizNode(context=context, parameter_overrides=params)
             return Attachment([node])
         out.append(viz)
-    if getattr(args, "record", None) is not None:
-        path = Path(args.record) if args.record else Path(run_dir) / "twin.mcap"
+    record = getattr(args, "record", None)
+    if record is not None or bind is not None:
+        path = (Path(record) if record else Path(run_dir) / "twin.mcap") if record is not None else None
 
-        def record(context):
-            from .record import start_recording
-
-            rec = start_recording(path, context=context)
-            return Attachment([rec.tap], rec.close)
-        out.append(record)
-    if bind is not None:
-        def foxglove(context):
+        def watch(context):
+            # one tap for both: one subscription and one callback per message
             from .foxglove_server import FoxgloveServer
+            from .record import start_recording
+            from .tap import TWIN_TOPICS, TopicTap
 
-            srv = FoxgloveServer(bind[0], bind[1], allow_remote=args.foxglove_allow_remote, context=context)
-            print(f"foxglove: {srv.url} (layout config/foxglove/satqnet.json)", flush=True)
-            return Attachment(srv.nodes, srv.close)
-        out.append(foxglove)
+            tap = TopicTap(None, node_name="satqnet_watch", context=context, known=TWIN_TOPICS)
+            closers = []
+            if path is not None:
+                closers.append(start_recording(path, tap=tap).close)
+            if bind is not None:
+                srv = FoxgloveServer(bind[0], bind[1], allow_remote=args.foxglove_allow_remote, tap=tap)
+                closers.append(srv.close)
+                print(f"foxglove: {srv.url} (layout config/foxglove/satqnet.json)", flush=True)
+            return Attachment([tap], lambda: [c() for c in closers])
+        out.append(watch)
     return out

@@ -15,9 +15,11 @@ as CDR bytes from the numpy arrays (:func:`markers.marker_array_cdr`, about
 pipeline only briefly.
 """
 
+import struct
 from collections import OrderedDict
 
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
@@ -36,8 +38,9 @@ QOS_MARKERS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
 _KEEP = 8  # satellites messages kept while their edges are on the way
 
 
-def _key(stamp):
-    return int(stamp.sec) * 10**9 + int(stamp.nanosec)
+def _stamp_key(cdr):
+    """(sec, nanosec) of a serialized stamped message: the header's stamp opens the CDR payload."""
+    return struct.unpack_from("<iI", cdr, 4)
 
 
 def scene_of_messages(sat_msg, station_msg, edge_msg, rate_range_hz, pair=None):
@@ -77,8 +80,9 @@ class VizNode(Node):
         self.last_stamp = None
 
         self._pub = self.create_publisher(MarkerArray, "markers", QOS_MARKERS)
-        self.create_subscription(PointCloud2, "satellites", self._on_sats, common.QOS_EPOCH)
-        self.create_subscription(PointCloud2, "edges", self._on_edges, common.QOS_EPOCH)
+        # raw: a callback keeps the bytes; only the epoch drawn is ever deserialized
+        self.create_subscription(PointCloud2, "satellites", self._on_sats, common.QOS_EPOCH, raw=True)
+        self.create_subscription(PointCloud2, "edges", self._on_edges, common.QOS_EPOCH, raw=True)
         self.create_subscription(PointCloud2, "ground_stations", self._on_stations, common.QOS_LATCHED)
         self._timer = common.WallTimer.create(self, 1.0 / float(self.get_parameter("rate_hz").value), self.draw)
         self._diag = common.Diagnostics(self, self._diagnostics)
@@ -98,8 +102,8 @@ class VizNode(Node):
         return None
 
     @staticmethod
-    def _store(buf, msg):
-        buf[_key(msg.header.stamp)] = msg
+    def _store(buf, data):
+        buf[_stamp_key(data)] = data
         while len(buf) > _KEEP:
             buf.popitem(last=False)
 
@@ -120,8 +124,9 @@ class VizNode(Node):
         if not keys or keys[0] == self._drawn_key:
             return False
         k = keys[0]
-        sat_msg, edge_msg = self._sats[k], self._edges[k]
         try:
+            sat_msg = deserialize_message(self._sats[k], PointCloud2)
+            edge_msg = deserialize_message(self._edges[k], PointCloud2)
             layers = scene_of_messages(sat_msg, self._stations, edge_msg, self.rate_range_hz, self.pair)
         except (MessageError, IndexError) as exc:
             self.rejected += 1
