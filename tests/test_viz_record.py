@@ -9,7 +9,6 @@ the recorded metrics.
 """
 
 import pathlib
-import shutil
 import subprocess
 import sys
 
@@ -98,7 +97,7 @@ def recording(tmp_path_factory):
         for k in range(N_EPOCHS):
             clock.publish(sim.clock(k))
             assert spin_until(ex, lambda: len(heard["/satqnet/metrics"]) == k + 1
-                              and len(rec.tap.counts and heard["/clock"]) == k + 1, DEADLINE_S)
+                              and len(heard["/clock"]) == k + 1, DEADLINE_S)
         # the recorder's tap saw everything the probe saw
         assert spin_until(ex, lambda: all(rec.tap.counts[t] == len(heard[t]) for t in TOPICS), DEADLINE_S)
     finally:
