@@ -39,7 +39,7 @@ from satqnet_ros.link_service_node import LinkServiceNode  # noqa: E402
 from satqnet_ros.orbit_node import OrbitNode  # noqa: E402
 from satqnet_ros.record import start_recording  # noqa: E402
 from satqnet_ros.twin import child_env  # noqa: E402
-from satqnet_ros.view_server import ViewServer, ViewStore, live_source, mcap_source  # noqa: E402
+from satqnet_ros.view_server import LAND, ViewServer, ViewStore, land_grid, live_source, mcap_source  # noqa: E402
 
 SMALL = ["time.horizon_s=120", "constellation.planes=12", "constellation.sats_per_plane=10",
          "analysis.windows_s=[1, 10, 60]"]
@@ -187,3 +187,7 @@ def test_headless_chromium_shows_the_twin_metrics(live):
     finally:
         driver.quit()
     assert (ARTIFACTS / "view.png").stat().st_size > 10_000
+
+
+def test_shipped_land_grid_is_the_one_made_from_the_mask():
+    assert json.loads(LAND.read_text()) == land_grid()

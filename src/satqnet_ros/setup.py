@@ -38,7 +38,7 @@ setup(
     maintainer_email="dev@satqnet.org",
     python_requires=">=3.11",
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
-    package_data={PACKAGE: ["web/*.html"]},  # the page of `satqnet view`
+    package_data={PACKAGE: ["web/*.html", "web/*.json"]},  # the page of `satqnet view` and its land mask
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),

@@ -12,7 +12,9 @@ request) serves the hand-written page ``web/view.html`` and a small JSON API:
 - ``/api/frame``: satellites (lat/lon), links (station pairs, rate) of the
   newest epoch with both;
 - ``/api/stations``: station lat/lon, cities per station, city names;
-- ``/api/land``: a 2-degree land mask (from the shipped GLOBE mask) for the map;
+- ``/api/land``: a 2-degree land mask for the map (``web/land_2deg.json``,
+  made once from the shipped GLOBE mask by :func:`land_grid`, which needs
+  about 1 GB while it runs: ``python -m satqnet_ros.view_server``);
 - ``/api/path?a=CITY&b=CITY``: fewest-hop path of a city pair over the
   newest edges (:func:`satqnet_core.scene.station_path`).
 """
@@ -31,9 +33,10 @@ from satqnet_core.errors import SatqnetError
 from .live import forecast_record, frame_record, metrics_record, stations_record
 from .messages import EDGE_DTYPE, FORECAST_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, from_cloud
 
-__all__ = ["ViewStore", "ViewServer", "live_source", "mcap_source", "land_grid", "PAGE", "DEFAULT_PORT"]
+__all__ = ["ViewStore", "ViewServer", "live_source", "mcap_source", "land_grid", "PAGE", "LAND", "DEFAULT_PORT"]
 
 PAGE = Path(__file__).resolve().parent / "web" / "view.html"
+LAND = PAGE.with_name("land_2deg.json")
 DEFAULT_PORT = 8766
 _MAX_METRICS = 200_000  # rows kept (a 55 h run at 1 s epochs)
 
@@ -212,7 +215,7 @@ class ViewServer:
     def __init__(self, store, host="127.0.0.1", port=DEFAULT_PORT):
         store_ref = store
         page = PAGE.read_bytes()
-        land = json.dumps(land_grid()).encode()
+        land = LAND.read_bytes()
 
         class Handler(BaseHTTPRequestHandler):
             def log_message(self, *args):
@@ -265,3 +268,9 @@ class ViewServer:
     def close(self):
         self.httpd.shutdown()
         self.httpd.server_close()
+
+
+if __name__ == "__main__":
+    # python -m satqnet_ros.view_server: rewrite web/land_2deg.json from the GLOBE mask
+    LAND.write_text(json.dumps(land_grid()) + "\n")
+    print(LAND)
