@@ -140,7 +140,9 @@ def test_ros_verbs_are_entry_points_of_the_install(prefixes):
     """colcon's symlink install leaves an egg-info on the path that importlib.metadata reads."""
     entry_points = importlib.metadata.distribution("satqnet_ros").entry_points
     verbs = {ep.name: ep.value for ep in entry_points if ep.group == "satqnet.verbs"}
-    assert verbs == {"twin": "satqnet_ros.verbs:register_twin", "monitor": "satqnet_ros.verbs:register_monitor"}
+    assert verbs == {"twin": "satqnet_ros.verbs:register_twin", "monitor": "satqnet_ros.verbs:register_monitor",
+                     "record": "satqnet_ros.cli_record:register", "replay": "satqnet_ros.cli_replay:register",
+                     "view": "satqnet_ros.cli_view:register"}
     found = {ep.name: ep for ep in importlib.metadata.entry_points(group="satqnet.verbs")}
     assert set(found) == set(verbs)
     for ep in found.values():

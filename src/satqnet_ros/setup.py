@@ -24,6 +24,7 @@ NODES = [
     "connectivity_node",
     "controller_node",
     "monitor",
+    "viz_node",
 ]
 VERBS = ["twin", "monitor"]
 
@@ -42,6 +43,7 @@ setup(
     maintainer_email="dev@satqnet.org",
     python_requires=">=3.11",
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
+    package_data={PACKAGE: ["web/*.html", "web/*.json"]},  # the page of `satqnet view` and its land mask
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
@@ -56,7 +58,8 @@ setup(
         "console_scripts": [f"{name} = {PACKAGE}.{name}:main" for name in NODES],
         # Verbs of the `satqnet` command (satqnet_core.cli.plugins), as ros2cli's
         # `ros2cli.command` group; module:register adds the verb's parser.
-        "satqnet.verbs": [f"{verb} = {PACKAGE}.verbs:register_{verb}" for verb in VERBS],
+        "satqnet.verbs": [f"{verb} = {PACKAGE}.verbs:register_{verb}" for verb in VERBS] + [
+            f"{verb} = {PACKAGE}.cli_{verb}:register" for verb in ("record", "replay", "view")],
     },
     zip_safe=False,
 )

@@ -6,7 +6,7 @@
 uint8 CRITERION_CITY = 0  # CityFrac >= threshold
 uint8 CRITERION_LCC = 1   # LCCFrac >= threshold
 
-std_msgs/Header header    # stamp: the epoch's sim time, t_start + k*dt (UTC); frame_id: earth_fixed
+std_msgs/Header header    # stamp: the epoch's sim time, t_start + k*dt (UTC); frame_id: earth
 uint32 k                  # epoch index, 0-based
 float64 lcc_frac          # largest connected component / number of stations, in [0, 1]
 float64 city_frac         # connected city pairs / all city pairs, in [0, 1]

@@ -37,12 +37,15 @@ def cmd_twin(args):
     print(describe_scenario(Scenario.from_config(cfg)))
     _require_rclpy()
     from . import twin
+    from .twin_extras import twin_attachments
+
     out = Path(args.out) if args.out else default_run_dir(cfg)
     controller = {"mode": args.mode, "real_time_factor": args.real_time_factor,
                   "forecast": not args.no_forecast, "lookahead_s": args.lookahead_s}
     try:
         res = twin.run_twin(args.config, args.overrides, processes=args.processes, out_dir=out,
-                            controller=controller, progress=not args.quiet)
+                            controller=controller, progress=not args.quiet,
+                            attachments=twin_attachments(args, out, args.config, args.overrides))
     except KeyboardInterrupt:
         print(f"\ninterrupted: {out} is marked INCOMPLETE (no summary written)", file=sys.stderr)
         return 130
@@ -86,6 +89,9 @@ def register_twin(sub):
                    help="forecast look-ahead in sim seconds (default 600)")
     p.add_argument("--no-forecast", action="store_true", help="skip waits/forecast")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from .twin_extras import add_twin_arguments
+
+    add_twin_arguments(p)
     p.set_defaults(func=cmd_twin)
 
 

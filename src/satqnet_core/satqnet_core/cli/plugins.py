@@ -27,6 +27,9 @@ GROUP = "satqnet.verbs"
 EXPECTED = {
     "twin": ("satqnet_ros", "run the ROS 2 digital twin (lockstep sim time) and write a run directory"),
     "monitor": ("satqnet_ros", "print live metrics and waits of a running twin"),
+    "record": ("satqnet_ros", "record every topic of a running twin into an MCAP file"),
+    "replay": ("satqnet_ros", "republish an MCAP recording of the twin, its /clock included"),
+    "view": ("satqnet_ros", "a browser view of the live twin or of an MCAP recording"),
 }
 _WORKSPACE_HINT = ("build and source the ROS 2 workspace: colcon build --symlink-install --base-paths src "
                    "&& source install/setup.bash")
