@@ -352,11 +352,12 @@ class _ForestState:
         self.rec_p = np.zeros(n + 1, np.int64)
         self.rec_l = np.zeros(n + 1, np.int64)
         self.ptr = np.zeros(2 * len(f.thresholds), np.int64)
-        self.args = ForestArgs(self.fa, self.fb, self.fw, self.nf, self.na, self.nb, self.nw,
-                               np.ascontiguousarray(f.station_cities, dtype=np.int64), self.parent, self.size,
-                               self.cities, self.rec_w, self.rec_p, self.rec_l,
-                               np.ascontiguousarray(f.windows_n, dtype=np.int64), f.need_pairs, f.need_lcc, self.ptr,
-                               int(f.n_epochs))
+        self.args = ForestArgs(
+            fa=self.fa, fb=self.fb, fw=self.fw, nf=self.nf, na=self.na, nb=self.nb, nw=self.nw,
+            st_cities=np.ascontiguousarray(f.station_cities, dtype=np.int64), parent=self.parent, size=self.size,
+            cities=self.cities, rec_w=self.rec_w, rec_p=self.rec_p, rec_l=self.rec_l,
+            win_n=np.ascontiguousarray(f.windows_n, dtype=np.int64), need_pairs=f.need_pairs, need_lcc=f.need_lcc,
+            ptr=self.ptr, n_epochs=int(f.n_epochs))
 
 
 def run_trace(scenario, progress=None, block_epochs=64, link=None, fast_orbit=None):
@@ -397,7 +398,8 @@ def run_trace(scenario, progress=None, block_epochs=64, link=None, fast_orbit=No
     if fast_orbit is None:
         fast_orbit = fast_orbit_matches(scenario, orbit)
     fs = _ForestState(f)
-    tr = TraceArgs(conn.S, conn.E, conn.n_edges, f.inst_pairs, f.inst_lcc, f.win_pairs, f.win_lcc, f.accum)
+    tr = TraceArgs(S=conn.S, E=conn.E, n_edges=conn.n_edges, inst_pairs=f.inst_pairs, inst_lcc=f.inst_lcc,
+                   win_pairs=f.win_pairs, win_lcc=f.win_lcc, accum=f.accum)
     n_sat = scenario.n_satellites
     link._fit(n_sat)
     pos = np.zeros((n_sat, 3))

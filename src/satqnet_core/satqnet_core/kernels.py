@@ -92,20 +92,29 @@ C_CANDIDATES, C_VISIBLE, C_RAW_EDGES, C_REBUILDS, C_EPOCHS, C_EDGES = range(6)
 
 
 # Argument bundles of the kernels: numba reads named tuples by field at no
-# cost; the classes below build them with ``args()``.
-StationArgs = namedtuple("StationArgs", "pack trig lon grid_start grid_ids grid_cell grid_n rho_min deg")
+# cost. Each field is named after the attribute it is read from (StationTables,
+# VisibilityCache, EdgeBuffers, OrbitElements; the engine's forest state and
+# trace), so ``_bundle`` fills them by name.
+StationArgs = namedtuple("StationArgs", "pack trig lon grid_start grid_ids grid_cell grid_n rho_min_m deg")
 CacheArgs = namedtuple("CacheArgs", (
-    "r_hi ref count cand capacity skin cos_skin r2 dot top_key top_id top_pos act_sat act_off sel_id sel_rng "
-    "sel_cz sel_eta ring_key ring_id ring_pos e1 e2 kbits ring_m ring_ids ring_ord stride head_n head_ref tail_r"))
+    "r_hi ref count cand capacity skin_rad cos_skin vis_r2 vis_dot top_key top_id top_pos act_sat act_off "
+    "sel_id sel_rng sel_cz sel_eta ring_key ring_id ring_pos e1 e2 kbits ring_m ring_ids ring_ord stride "
+    "head_n head_ref tail_r"))
 LinkArgs = namedtuple("LinkArgs", (
     "cos_zmax zmax policy terminals hub_nearest w0 z_r k2 log_zen source_rate min_rate min_visible"))
 EdgeArgs = namedtuple("EdgeArgs", (
-    "slots max_bits u_slot u_a u_b u_s u_r tmp_a tmp_b tmp_s tmp_r count_a count_b out_a out_b out_s out_r "
+    "slots hash_bits u_slot u_a u_b u_s u_r tmp_a tmp_b tmp_s tmp_r count_a count_b out_a out_b out_s out_r "
     "pair_a pair_b pair_r counters state"))
-OrbitArgs = namedtuple("OrbitArgs", "u0 u_rate raan0 raan_rate cos_raan0 sin_raan0 cos_i sin_i a j2 gmst0 omega")
+OrbitArgs = namedtuple("OrbitArgs", (
+    "u0 u_rate raan0 raan_rate cos_raan0 sin_raan0 cos_i sin_i a j2 gmst0_rad omega_rad_s"))
 ForestArgs = namedtuple("ForestArgs", (
     "fa fb fw nf na nb nw st_cities parent size cities rec_w rec_p rec_l win_n need_pairs need_lcc ptr n_epochs"))
 TraceArgs = namedtuple("TraceArgs", "S E n_edges inst_pairs inst_lcc win_pairs win_lcc accum")
+
+
+def _bundle(args_type, obj):
+    """The ``args_type`` named tuple of ``obj``: each field is the attribute of the same name."""
+    return args_type(**{name: getattr(obj, name) for name in args_type._fields})
 
 
 class StationGrid:
@@ -204,10 +213,13 @@ class StationTables:
         self.pack.reshape(-1, 8)[:, 3:6] = self.unit
         chord = 2.0 * math.sin(min(float(cap_rad), math.pi) / 2.0)
         self.grid = build_station_grid(self.unit, chord)
+        self.grid_start = self.grid.start
+        self.grid_ids = self.grid.ids
+        self.grid_cell = self.grid.cell
+        self.grid_n = self.grid.n_cells
 
     def args(self):
-        g = self.grid
-        return StationArgs(self.pack, self.trig, self.lon, g.start, g.ids, g.cell, g.n_cells, self.rho_min_m, self.deg)
+        return _bundle(StationArgs, self)
 
 
 class OrbitElements:
@@ -232,16 +244,17 @@ class OrbitElements:
         self.omega_rad_s = float(omega_rad_s)
 
     def args(self):
-        return OrbitArgs(self.u0, self.u_rate, self.raan0, self.raan_rate, self.cos_raan0, self.sin_raan0,
-                self.cos_i, self.sin_i, self.a, self.j2, self.gmst0_rad, self.omega_rad_s)
+        return _bundle(OrbitArgs, self)
 
 
 @njit(cache=True)
 def _propagate_epoch(t, orbit, out):
     # MODEL.md s1-s2, in the operation order of Constellation.positions_eci_m
     # and earth.eci_to_ecef so that the values are the same to the bit
-    u0, u_rate, raan0, raan_rate, cos_raan0, sin_raan0, cos_i, sin_i, a, j2, gmst0, omega = orbit
-    theta = gmst0 + omega * t
+    u0, u_rate, raan0, raan_rate, a = orbit.u0, orbit.u_rate, orbit.raan0, orbit.raan_rate, orbit.a
+    cos_raan0, sin_raan0, cos_i, sin_i = orbit.cos_raan0, orbit.sin_raan0, orbit.cos_i, orbit.sin_i
+    j2 = orbit.j2
+    theta = orbit.gmst0_rad + orbit.omega_rad_s * t
     c = math.cos(theta)
     s = math.sin(theta)
     for i in range(u0.shape[0]):
@@ -302,10 +315,11 @@ def link_args(link, policy, terminals, hub_nearest, min_visible=2):
     ``min_visible``: satellites that see fewer stations get no service set
     (2 for edges; 1 to list every visible pair).
     """
-    return LinkArgs(math.cos(link.max_zenith_rad), float(link.max_zenith_rad), int(policy), int(terminals),
-                    bool(hub_nearest), float(link.beam_waist_m), float(link.rayleigh_range_m),
-                    2.0 * float(link.aperture_radius_m) ** 2, math.log(link.zenith_transmission),
-                    float(link.source_rate_hz), float(link.min_rate_hz), int(min_visible))
+    return LinkArgs(cos_zmax=math.cos(link.max_zenith_rad), zmax=float(link.max_zenith_rad), policy=int(policy),
+                    terminals=int(terminals), hub_nearest=bool(hub_nearest), w0=float(link.beam_waist_m),
+                    z_r=float(link.rayleigh_range_m), k2=2.0 * float(link.aperture_radius_m) ** 2,
+                    log_zen=math.log(link.zenith_transmission), source_rate=float(link.source_rate_hz),
+                    min_rate=float(link.min_rate_hz), min_visible=int(min_visible))
 
 
 @njit(cache=True)
@@ -342,6 +356,7 @@ class VisibilityCache:
         self.n_sat = int(n_sat)
         self.capacity = int(max(4, capacity))
         self.skin_rad = float(skin_rad)
+        self.cos_skin = math.cos(self.skin_rad)
         self.terminals = None if terminals is None else int(terminals)
         t = self.capacity if terminals is None else max(2, self.terminals)
         self.r_hi = np.full(self.n_sat, -1.0)  # < 0: no list yet
@@ -371,7 +386,7 @@ class VisibilityCache:
         self.stride = t
         # lazy heads of the sorted candidate lists (see _service_sets)
         self.head_n = np.zeros(self.n_sat, np.int32)
-        self.h_ref = np.zeros((self.n_sat, 3))
+        self.head_ref = np.zeros((self.n_sat, 3))
         self.tail_r = np.zeros(self.n_sat)
         self.e1 = np.zeros(self.n_sat * t)
         self.e2 = np.zeros(self.n_sat * t)
@@ -382,11 +397,7 @@ class VisibilityCache:
         return VisibilityCache(self.n_sat, 2 * self.capacity, self.skin_rad, self.terminals)
 
     def args(self):
-        return CacheArgs(self.r_hi, self.ref, self.count, self.cand, self.capacity, self.skin_rad,
-                math.cos(self.skin_rad), self.vis_r2, self.vis_dot, self.top_key, self.top_id,
-                self.top_pos, self.act_sat, self.act_off, self.sel_id, self.sel_rng, self.sel_cz, self.sel_eta,
-                self.ring_key, self.ring_id, self.ring_pos, self.e1, self.e2, self.kbits, self.ring_m,
-                self.ring_ids, self.ring_ord, self.stride, self.head_n, self.h_ref, self.tail_r)
+        return _bundle(CacheArgs, self)
 
 
 def pairs_per_satellite(policy, terminals):
@@ -443,10 +454,7 @@ class EdgeBuffers:
         self.counters = np.zeros(8, np.int64)
 
     def args(self):
-        return EdgeArgs(self.slots, self.hash_bits, self.u_slot, self.u_a, self.u_b, self.u_s, self.u_r,
-                self.tmp_a, self.tmp_b, self.tmp_s, self.tmp_r, self.count_a, self.count_b,
-                self.out_a, self.out_b, self.out_s, self.out_r, self.pair_a, self.pair_b, self.pair_r,
-                self.counters, self.state)
+        return _bundle(EdgeArgs, self)
 
 
 @njit(cache=True, inline="always")
@@ -455,8 +463,8 @@ def _rebuild(s, ux, uy, uz, r, st, vc, lk):
     st_pack, g_start, g_ids, g_cell, g_n = st.pack, st.grid_start, st.grid_ids, st.grid_cell, st.grid_n
     v_rhi, v_ref, v_n, v_cand, ccap = vc.r_hi, vc.ref, vc.count, vc.cand, vc.capacity
     r_hi = r * (1.0 + 2e-4)
-    lam = footprint_lambda_rad(r_hi, st.rho_min, lk.zmax)
-    big = lam + vc.skin + 1e-9
+    lam = footprint_lambda_rad(r_hi, st.rho_min_m, lk.zmax)
+    big = lam + vc.skin_rad + 1e-9
     base = s * ccap
     n = 0
     n_st = st.trig.shape[0]
@@ -499,6 +507,15 @@ _HEAD_SLACK = 2  # candidates evaluated beyond the T-th visible one while the he
 _TIE_EPS = 1e-13  # hub_nearest: unit-vector dot products closer than this are a tie (by id)
 
 
+@njit(cache=True, inline="always")
+def _visible(dot, r2, c2):
+    # M5 visibility cos z = up . d / |d| >= cos z_max, tested as
+    # up . d > 0 and (up . d)^2 >= cos^2 z_max |d|^2: no sqrt or division per
+    # candidate; it differs from the quotient only within rounding of the
+    # boundary, where the dense reference is no more exact.
+    return (dot > 0.0) & (dot * dot >= c2 * r2)
+
+
 @njit(cache=True)
 def _service_sets(sat, st, vc, lk, counters):
     # Pass 1 (MODEL.md s5-s6): candidate lists, visibility and the service set
@@ -506,17 +523,13 @@ def _service_sets(sat, st, vc, lk, counters):
     # STATUS_CANDIDATES_FULL.
     st_pack = st.pack
     v_rhi, v_ref, v_n, v_cand, ccap, cos_skin = vc.r_hi, vc.ref, vc.count, vc.cand, vc.capacity, vc.cos_skin
-    vis_r2, vis_dot, top_key, top_id, top_pos = vc.r2, vc.dot, vc.top_key, vc.top_id, vc.top_pos
+    vis_r2, vis_dot, top_key, top_id, top_pos = vc.vis_r2, vc.vis_dot, vc.top_key, vc.top_id, vc.top_pos
     act_sat, act_off, sel_id, sel_rng, sel_cz = vc.act_sat, vc.act_off, vc.sel_id, vc.sel_rng, vc.sel_cz
-    head_n, h_ref, tail_r = vc.head_n, vc.head_ref, vc.tail_r
+    head_n, head_ref, tail_r = vc.head_n, vc.head_ref, vc.tail_r
     cos_zmax = lk.cos_zmax
     terminals = lk.terminals
     hub_nearest = lk.hub_nearest
     min_vis = lk.min_visible
-    # M5 visibility cos z = up . d / |d| >= cos z_max, tested as
-    # up . d > 0 and (up . d)^2 >= cos^2 z_max |d|^2: no sqrt or division per
-    # candidate; it differs from the quotient only within rounding of the
-    # boundary, where the dense reference is no more exact.
     c2 = cos_zmax * cos_zmax
     cos2_skin = cos_skin * cos_skin
     n_cand = 0
@@ -557,9 +570,9 @@ def _service_sets(sat, st, vc, lk, counters):
         head = head_n[s]
         bound = 0.0
         if head > 0:
-            ex = sx - h_ref[s, 0]
-            ey = sy - h_ref[s, 1]
-            ez = sz - h_ref[s, 2]
+            ex = sx - head_ref[s, 0]
+            ey = sy - head_ref[s, 1]
+            ez = sz - head_ref[s, 2]
             bound = tail_r[s] - math.sqrt(ex * ex + ey * ey + ez * ez) - 1e-6
         q0 = 0
         q1 = head if head > 0 else nc
@@ -572,7 +585,7 @@ def _service_sets(sat, st, vc, lk, counters):
                 dz = sz - st_pack[o + 2]
                 r2 = dx * dx + dy * dy + dz * dz
                 dot = st_pack[o + 3] * dx + st_pack[o + 4] * dy + st_pack[o + 5] * dz
-                nv += (dot > 0.0) & (dot * dot >= c2 * r2)
+                nv += _visible(dot, r2, c2)
                 if q > 0 and (r2 < last_r2 or (r2 == last_r2 and g < last_id)):
                     j = q
                     while j > 0 and (r2 < vis_r2[j - 1] or (r2 == vis_r2[j - 1] and g < v_cand[base + j - 1])):
@@ -591,18 +604,19 @@ def _service_sets(sat, st, vc, lk, counters):
                     last_r2 = r2
                     last_id = g
             n_cand += q1 - q0
-            if q1 == nc:
-                break
-            # head only: enough if its T-th visible station is nearer than any of the rest can be
-            cnt = 0
+            # the T-th visible of the sorted part: it decides whether the
+            # head suffices (nearer than any of the rest can be) and where
+            # the next head ends
             q_t = -1
-            for q in range(q1):
-                if (vis_dot[q] > 0.0) & (vis_dot[q] * vis_dot[q] >= c2 * vis_r2[q]):
-                    cnt += 1
-                    if cnt == terminals:
-                        q_t = q
-                        break
-            if q_t >= 0 and math.sqrt(vis_r2[q_t]) < bound:
+            if q1 < nc or (not hub_nearest and nv >= terminals):
+                cnt = 0
+                for q in range(q1):
+                    if _visible(vis_dot[q], vis_r2[q], c2):
+                        cnt += 1
+                        if cnt == terminals:
+                            q_t = q
+                            break
+            if q1 == nc or (q_t >= 0 and math.sqrt(vis_r2[q_t]) < bound):
                 break
             q0 = q1
             q1 = nc
@@ -610,20 +624,13 @@ def _service_sets(sat, st, vc, lk, counters):
             # the whole list is sorted: the head for the next epochs
             head_n[s] = 0
             if not hub_nearest and nv >= terminals:
-                cnt = 0
-                for q in range(nc):
-                    if (vis_dot[q] > 0.0) & (vis_dot[q] * vis_dot[q] >= c2 * vis_r2[q]):
-                        cnt += 1
-                        if cnt == terminals:
-                            q_t = q
-                            break
                 p_head = q_t + 1 + _HEAD_SLACK
                 if p_head < nc:
                     head_n[s] = p_head
                     tail_r[s] = math.sqrt(vis_r2[p_head])
-                    h_ref[s, 0] = sx
-                    h_ref[s, 1] = sy
-                    h_ref[s, 2] = sz
+                    head_ref[s, 0] = sx
+                    head_ref[s, 1] = sy
+                    head_ref[s, 2] = sz
         n_vis += nv
         if nv < min_vis:
             continue
@@ -634,13 +641,13 @@ def _service_sets(sat, st, vc, lk, counters):
             i = 0
             q = 0
             while i < m:
-                if (vis_dot[q] > 0.0) & (vis_dot[q] * vis_dot[q] >= c2 * vis_r2[q]):
+                if _visible(vis_dot[q], vis_r2[q], c2):
                     top_pos[i] = q
                     i += 1
                 q += 1
         else:
             hp = 0
-            while not ((vis_dot[hp] > 0.0) & (vis_dot[hp] * vis_dot[hp] >= c2 * vis_r2[hp])):
+            while not _visible(vis_dot[hp], vis_r2[hp], c2):
                 hp += 1
             hub = v_cand[base + hp]  # the nearest
             oh = 8 * hub
@@ -649,7 +656,7 @@ def _service_sets(sat, st, vc, lk, counters):
             top_pos[0] = hp
             m = 1
             for i in range(hp + 1, nc):
-                if not ((vis_dot[i] > 0.0) & (vis_dot[i] * vis_dot[i] >= c2 * vis_r2[i])):
+                if not _visible(vis_dot[i], vis_r2[i], c2):
                     continue
                 gid = v_cand[base + i]
                 og = 8 * gid
@@ -792,7 +799,7 @@ def _pairs(n_act, n_st, st, vc, lk, eb):
     policy, source_rate, min_rate = lk.policy, lk.source_rate, lk.min_rate
     slots, u_slot, u_a, u_b, u_s, u_r = eb.slots, eb.u_slot, eb.u_a, eb.u_b, eb.u_s, eb.u_r
     pair_a, pair_b, pair_r, counters, state = eb.pair_a, eb.pair_b, eb.pair_r, eb.counters, eb.state
-    max_bits = eb.max_bits
+    max_bits = eb.hash_bits
     bits = state[0]
     mask = (np.int64(1) << bits) - 1
     shift = 64 - bits
@@ -1140,34 +1147,26 @@ def forest_push(j, ea, eb, ne, fa, fb, fw, nf, st_cities, parent, size, cities,
         cities[g] = c
         pairs += np.int64(c) * (c - 1) // 2
     lcc = np.int64(1 if n > 0 else 0)
-    k = 0
-    for i in range(ne):
-        ra = _find(parent, ea[i])
-        rb = _find(parent, eb[i])
-        if ra != rb:
-            pairs += np.int64(cities[ra]) * cities[rb]
-            if size[ra] < size[rb]:
-                ra, rb = rb, ra
-            parent[rb] = ra
-            size[ra] += size[rb]
-            cities[ra] += cities[rb]
-            if size[ra] > lcc:
-                lcc = size[ra]
-            na[k] = ea[i]
-            nb[k] = eb[i]
-            nw[k] = j
-            k += 1
     rec_w[0] = j
     rec_p[0] = pairs
     rec_l[0] = lcc
     nrec = 1
-    for i in range(nf):
-        w = fw[i]
+    k = 0
+    for i in range(ne + nf):
+        if i < ne:
+            a = ea[i]
+            b = eb[i]
+            w = j
+        else:
+            a = fa[i - ne]
+            b = fb[i - ne]
+            w = fw[i - ne]
         if w != rec_w[nrec - 1]:
             rec_w[nrec] = w
             nrec += 1
-        ra = _find(parent, fa[i])
-        rb = _find(parent, fb[i])
+        # Kruskal step: an edge joining two components (union by size) goes to the new forest
+        ra = _find(parent, a)
+        rb = _find(parent, b)
         if ra != rb:
             pairs += np.int64(cities[ra]) * cities[rb]
             if size[ra] < size[rb]:
@@ -1177,8 +1176,8 @@ def forest_push(j, ea, eb, ne, fa, fb, fw, nf, st_cities, parent, size, cities,
             cities[ra] += cities[rb]
             if size[ra] > lcc:
                 lcc = size[ra]
-            na[k] = fa[i]
-            nb[k] = fb[i]
+            na[k] = a
+            nb[k] = b
             nw[k] = w
             k += 1
         rec_p[nrec - 1] = pairs
@@ -1336,9 +1335,12 @@ def run_block(k0, k1, step_s, use_orbit, orbit, pos, pos_block, st, vc, lk, eb, 
         ``(k1, 0)`` when done; otherwise the epoch k that was not started
         and a negative status (a buffer to grow).
     """
-    (fa, fb, fw, nf_arr, na, nb, nw, st_cities, parent, size, cities, rec_w, rec_p, rec_l,
-     win_n, need_pairs, need_lcc, ptr, n_epochs) = fs
-    S, E, n_edges, inst_pairs, inst_lcc, win_pairs, win_lcc, accum = tr
+    fa, fb, fw, nf_arr, na, nb, nw = fs.fa, fs.fb, fs.fw, fs.nf, fs.na, fs.nb, fs.nw
+    st_cities, parent, size, cities = fs.st_cities, fs.parent, fs.size, fs.cities
+    rec_w, rec_p, rec_l, win_n, ptr, n_epochs = fs.rec_w, fs.rec_p, fs.rec_l, fs.win_n, fs.ptr, fs.n_epochs
+    need_pairs, need_lcc = fs.need_pairs, fs.need_lcc
+    S, E, n_edges, inst_pairs, inst_lcc = tr.S, tr.E, tr.n_edges, tr.inst_pairs, tr.inst_lcc
+    win_pairs, win_lcc, accum = tr.win_pairs, tr.win_lcc, tr.accum
     out_a, out_b, out_r = eb.out_a, eb.out_b, eb.out_r
     for k in range(k0, k1):
         if use_orbit:
