@@ -20,12 +20,20 @@ Cost per epoch (MODEL.md s2, s5-s7):
   only the head is evaluated. The exact zenith test decides: the visible
   set never depends on when a list was built;
 - service edges: the eta of every service-set member at once (a vectorised
-  exp), each satellite's BPC/MPC pairs (MPC rings cached per satellite,
-  since bearings between stations never change), the max-rate dedup in an
+  exp), the MPC rings (cached per satellite, since bearings between stations
+  never change), each satellite's BPC/MPC pairs, the max-rate dedup in an
   open-addressing hash table and a two-pass counting sort into (a, b)
   order: O(visible + n_sat T^2);
 - window forest: O((|E_k| + N) alpha(N)) union-find work per epoch, whatever
   the number and length of the memory windows (see ``graph.WindowForest``).
+
+Each pass over the satellites is one compiled function (``_service_sets``,
+``_etas``, ``_mpc_rings``, ``_pairs``, ``_sort_edges``, chained by
+``_epoch_edges``). Within a pass the per-satellite work is written out, not
+split into helpers taking arrays: numba counts references on the arrays
+passed to a helper (inlined or not) and LLVM's pruning of those counts
+fails in functions this large, which measured 1.5-5x slower; helpers over
+scalars (``_visible``, ``_pseudo_bearing_key``) cost nothing.
 
 :func:`run_block` fuses all of it over a block of epochs (one call, no Python
 per epoch); :func:`service_edges` and :func:`forest_step` are the per-epoch
@@ -786,16 +794,123 @@ def _reference_bearing(st_deg, h, g):
     return b
 
 
+@njit(cache=True, inline="always")
+def _pseudo_bearing_key(y, x):
+    # a key with the order of atan2(y, x) as a bearing on [0, 2pi) (0 at
+    # north, increasing eastwards; 0 for coincident points), without the atan2
+    d = abs(x) + abs(y)
+    a = x / d if d > 0.0 else 1.0
+    return 1.0 - a if y >= 0.0 else 3.0 + a
+
+
 @njit(cache=True)
-def _pairs(n_act, n_st, st, vc, lk, eb):
-    # Pass 2 (MODEL.md s5-s6): each satellite's feasible BPC or MPC pairs,
-    # merged into the hash table; returns the number of distinct edges.
-    st_trig = st.trig
-    st_lon = st.lon
-    st_deg = st.deg
-    act_sat, act_off, sel_id, sel_eta = vc.act_sat, vc.act_off, vc.sel_id, vc.sel_eta
+def _mpc_rings(n_act, st, vc):
+    # Pass 2a (MODEL.md s6): the MPC ring of every service set, the members
+    # after the hub by initial bearing from the hub (ties by id), as positions
+    # in the set: ring_ord[s * stride:][:m - 1]. With 2 or 3 of them every
+    # order gives the same edges, so rings are only ordered from 4 on.
+    # Bearings between stations never change: a satellite whose service set
+    # (the same stations in the same order) is the one its ring was cached
+    # for keeps that ring.
+    st_trig, st_lon, st_deg = st.trig, st.lon, st.deg
+    act_sat, act_off, sel_id = vc.act_sat, vc.act_off, vc.sel_id
     ring_key, ring_id, ring_pos = vc.ring_key, vc.ring_id, vc.ring_pos
     ring_m, ring_ids, ring_ord, stride = vc.ring_m, vc.ring_ids, vc.ring_ord, vc.stride
+    for j in range(n_act):
+        s = act_sat[j]
+        o = act_off[j]
+        m = act_off[j + 1] - o
+        nr = m - 1
+        if nr < 4:
+            continue
+        cb = s * stride
+        same = ring_m[s] == m
+        if same:
+            for i in range(m):
+                if ring_ids[cb + i] != sel_id[o + i]:
+                    same = False
+                    break
+        if same:
+            continue
+        hub = sel_id[o]
+        s1 = st_trig[hub, 0]
+        c1 = st_trig[hub, 1]
+        sl1 = st_trig[hub, 2]
+        cl1 = st_trig[hub, 3]
+        lon1 = st_lon[hub]
+        for i in range(nr):
+            p = o + 1 + i
+            g = sel_id[p]
+            s2 = st_trig[g, 0]
+            c2 = st_trig[g, 1]
+            if st_lon[g] == lon1:
+                sdl = 0.0
+                cdl = 1.0
+            else:
+                sdl = st_trig[g, 2] * cl1 - st_trig[g, 3] * sl1
+                cdl = st_trig[g, 3] * cl1 + st_trig[g, 2] * sl1
+            # initial great-circle bearing atan2(y, x), by its key
+            ring_key[i] = _pseudo_bearing_key(sdl * c2, c1 * s2 - s1 * c2 * cdl)
+            ring_id[i] = g
+            ring_pos[i] = p
+        if nr <= 6:
+            # optimal sorting networks, branch-free compare-exchanges
+            for c in range(_NET_START[nr], _NET_START[nr + 1]):
+                ia = _NET[c, 0]
+                ib = _NET[c, 1]
+                ka = ring_key[ia]
+                kb = ring_key[ib]
+                ga = ring_id[ia]
+                gb = ring_id[ib]
+                pa = ring_pos[ia]
+                pb = ring_pos[ib]
+                sw = (kb < ka) | ((kb == ka) & (gb < ga))
+                ring_key[ia] = kb if sw else ka
+                ring_key[ib] = ka if sw else kb
+                ring_id[ia] = gb if sw else ga
+                ring_id[ib] = ga if sw else gb
+                ring_pos[ia] = pb if sw else pa
+                ring_pos[ib] = pa if sw else pb
+        else:
+            for i in range(1, nr):
+                k = i
+                while k > 0 and (ring_key[k] < ring_key[k - 1] or (
+                        ring_key[k] == ring_key[k - 1] and ring_id[k] < ring_id[k - 1])):
+                    ring_key[k], ring_key[k - 1] = ring_key[k - 1], ring_key[k]
+                    ring_id[k], ring_id[k - 1] = ring_id[k - 1], ring_id[k]
+                    ring_pos[k], ring_pos[k - 1] = ring_pos[k - 1], ring_pos[k]
+                    k -= 1
+        # Keys this close may hide a bearing tie or a wrap at 0 that the
+        # reference's rounding decides: then order this ring by the reference
+        # bearings themselves (collinear stations: common meridians, poles).
+        near = ring_key[0] <= _RING_EPS or ring_key[nr - 1] >= 4.0 - _RING_EPS
+        for i in range(nr - 1):
+            near |= ring_key[i + 1] - ring_key[i] <= _RING_EPS
+        if near:
+            for i in range(nr):
+                p = o + 1 + i
+                ring_key[i] = _reference_bearing(st_deg, hub, sel_id[p])
+                ring_pos[i] = p
+                k = i
+                while k > 0 and (ring_key[k] < ring_key[k - 1] or (
+                        ring_key[k] == ring_key[k - 1] and sel_id[ring_pos[k]] < sel_id[ring_pos[k - 1]])):
+                    ring_key[k], ring_key[k - 1] = ring_key[k - 1], ring_key[k]
+                    ring_pos[k], ring_pos[k - 1] = ring_pos[k - 1], ring_pos[k]
+                    k -= 1
+        ring_m[s] = m
+        for i in range(m):
+            ring_ids[cb + i] = sel_id[o + i]
+        for i in range(nr):
+            ring_ord[cb + i] = ring_pos[i] - o
+
+
+@njit(cache=True)
+def _pairs(n_act, n_st, vc, lk, eb):
+    # Pass 2b (MODEL.md s5-s6): each satellite's feasible BPC or MPC pairs
+    # (MPC rings from _mpc_rings), merged into the hash table; returns the
+    # number of distinct edges.
+    act_sat, act_off, sel_id, sel_eta = vc.act_sat, vc.act_off, vc.sel_id, vc.sel_eta
+    ring_pos, ring_ord, stride = vc.ring_pos, vc.ring_ord, vc.stride
     policy, source_rate, min_rate = lk.policy, lk.source_rate, lk.min_rate
     slots, u_slot, u_a, u_b, u_s, u_r = eb.slots, eb.u_slot, eb.u_a, eb.u_b, eb.u_s, eb.u_r
     pair_a, pair_b, pair_r, counters, state = eb.pair_a, eb.pair_b, eb.pair_r, eb.counters, eb.state
@@ -829,102 +944,16 @@ def _pairs(n_act, n_st, st, vc, lk, eb):
                     pair_b[npair] = sel_id[o + i]
                     pair_r[npair] = rate
                     npair += 1
-            # ... and the ring of the others by bearing from the hub (ties by
-            # id). With 2 or 3 of them every order gives the same edges, so
-            # bearings are only needed from 4 on.
+            # ... and the ring of the others (one edge for two of them)
             nr = m - 1
             if nr >= 2:
-                for i in range(nr):
-                    ring_pos[i] = o + 1 + i
                 if nr >= 4:
                     cb = s * stride
-                    same = ring_m[s] == m
-                    if same:
-                        for i in range(m):
-                            if ring_ids[cb + i] != sel_id[o + i]:
-                                same = False
-                                break
-                    if same:
-                        for i in range(nr):
-                            ring_pos[i] = o + ring_ord[cb + i]
-                    else:
-                        s1 = st_trig[hub, 0]
-                        c1 = st_trig[hub, 1]
-                        sl1 = st_trig[hub, 2]
-                        cl1 = st_trig[hub, 3]
-                        lon1 = st_lon[hub]
-                        for i in range(nr):
-                            p = o + 1 + i
-                            g = sel_id[p]
-                            s2 = st_trig[g, 0]
-                            c2 = st_trig[g, 1]
-                            if st_lon[g] == lon1:
-                                sdl = 0.0
-                                cdl = 1.0
-                            else:
-                                sdl = st_trig[g, 2] * cl1 - st_trig[g, 3] * sl1
-                                cdl = st_trig[g, 3] * cl1 + st_trig[g, 2] * sl1
-                            # initial great-circle bearing atan2(y, x) (MODEL.md s6) ...
-                            y = sdl * c2
-                            x = c1 * s2 - s1 * c2 * cdl
-                            # ... not evaluated: a key with the same order on [0, 2pi)
-                            # (0 at north, increasing eastwards; 0 for coincident points)
-                            d = abs(x) + abs(y)
-                            a = x / d if d > 0.0 else 1.0
-                            ring_key[i] = 1.0 - a if y >= 0.0 else 3.0 + a
-                            ring_id[i] = g
-                            ring_pos[i] = p
-                        if nr <= 6:
-                            # optimal sorting networks, branch-free compare-exchanges
-                            for c in range(_NET_START[nr], _NET_START[nr + 1]):
-                                ia = _NET[c, 0]
-                                ib = _NET[c, 1]
-                                ka = ring_key[ia]
-                                kb = ring_key[ib]
-                                ga = ring_id[ia]
-                                gb = ring_id[ib]
-                                pa = ring_pos[ia]
-                                pb = ring_pos[ib]
-                                sw = (kb < ka) | ((kb == ka) & (gb < ga))
-                                ring_key[ia] = kb if sw else ka
-                                ring_key[ib] = ka if sw else kb
-                                ring_id[ia] = gb if sw else ga
-                                ring_id[ib] = ga if sw else gb
-                                ring_pos[ia] = pb if sw else pa
-                                ring_pos[ib] = pa if sw else pb
-                        else:
-                            for i in range(1, nr):
-                                k = i
-                                while k > 0 and (ring_key[k] < ring_key[k - 1] or (
-                                        ring_key[k] == ring_key[k - 1] and ring_id[k] < ring_id[k - 1])):
-                                    ring_key[k], ring_key[k - 1] = ring_key[k - 1], ring_key[k]
-                                    ring_id[k], ring_id[k - 1] = ring_id[k - 1], ring_id[k]
-                                    ring_pos[k], ring_pos[k - 1] = ring_pos[k - 1], ring_pos[k]
-                                    k -= 1
-                        # Keys this close may hide a bearing tie or a wrap at 0 that
-                        # the reference's rounding decides: then order this ring by
-                        # the reference bearings themselves (collinear stations:
-                        # common meridians, poles).
-                        near = ring_key[0] <= _RING_EPS or ring_key[nr - 1] >= 4.0 - _RING_EPS
-                        for i in range(nr - 1):
-                            near |= ring_key[i + 1] - ring_key[i] <= _RING_EPS
-                        if near:
-                            for i in range(nr):
-                                p = o + 1 + i
-                                ring_key[i] = _reference_bearing(st_deg, hub, sel_id[p])
-                                ring_pos[i] = p
-                                k = i
-                                while k > 0 and (ring_key[k] < ring_key[k - 1] or (
-                                        ring_key[k] == ring_key[k - 1]
-                                        and sel_id[ring_pos[k]] < sel_id[ring_pos[k - 1]])):
-                                    ring_key[k], ring_key[k - 1] = ring_key[k - 1], ring_key[k]
-                                    ring_pos[k], ring_pos[k - 1] = ring_pos[k - 1], ring_pos[k]
-                                    k -= 1
-                        ring_m[s] = m
-                        for i in range(m):
-                            ring_ids[cb + i] = sel_id[o + i]
-                        for i in range(nr):
-                            ring_ord[cb + i] = ring_pos[i] - o
+                    for i in range(nr):
+                        ring_pos[i] = o + ring_ord[cb + i]
+                else:
+                    for i in range(nr):
+                        ring_pos[i] = o + 1 + i
                 n_ring = nr if nr >= 3 else 1
                 for i in range(n_ring):
                     p = ring_pos[i]
@@ -1032,7 +1061,9 @@ def _epoch_edges(sat, st, vc, lk, eb):
         return n_act
     n_st = st.trig.shape[0]
     _etas(vc.act_off[n_act], vc, lk)
-    n = _pairs(n_act, n_st, st, vc, lk, eb)
+    if lk.policy != POLICY_BPC:
+        _mpc_rings(n_act, st, vc)
+    n = _pairs(n_act, n_st, vc, lk, eb)
     _sort_edges(n, n_st, eb)
     counters[C_EPOCHS] += 1
     counters[C_EDGES] += n
