@@ -32,8 +32,9 @@ Each pass over the satellites is one compiled function (``_service_sets``,
 ``_epoch_edges``). Within a pass the per-satellite work is written out, not
 split into helpers taking arrays: numba counts references on the arrays
 passed to a helper (inlined or not) and LLVM's pruning of those counts
-fails in functions this large, which measured 1.5-5x slower; helpers over
-scalars (``_visible``, ``_pseudo_bearing_key``) cost nothing.
+fails in functions this large (the whole engine measured 1.2x slower with
+arrays passed, 5x with the bundles); helpers over scalars (``_visible``,
+``_pseudo_bearing_key``) cost nothing.
 
 :func:`run_block` fuses all of it over a block of epochs (one call, no Python
 per epoch); :func:`service_edges` and :func:`forest_step` are the per-epoch
