@@ -101,9 +101,10 @@ C_CANDIDATES, C_VISIBLE, C_RAW_EDGES, C_REBUILDS, C_EPOCHS, C_EDGES = range(6)
 
 
 # Argument bundles of the kernels: numba reads named tuples by field at no
-# cost. Each field is named after the attribute it is read from (StationTables,
-# VisibilityCache, EdgeBuffers, OrbitElements; the engine's forest state and
-# trace), so ``_bundle`` fills them by name.
+# cost. The fields of StationArgs, CacheArgs, EdgeArgs and OrbitArgs are the
+# attributes of StationTables, VisibilityCache, EdgeBuffers and OrbitElements
+# of the same names (``_bundle`` fills them by name); LinkArgs, ForestArgs and
+# TraceArgs are built with keywords.
 StationArgs = namedtuple("StationArgs", "pack trig lon grid_start grid_ids grid_cell grid_n rho_min_m deg")
 CacheArgs = namedtuple("CacheArgs", (
     "r_hi ref count cand capacity skin_rad cos_skin vis_r2 vis_dot top_key top_id top_pos act_sat act_off "
