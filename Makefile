@@ -81,7 +81,7 @@ endif
 
 help:
 	@echo 'make run   [ARGS="--set time.horizon_s=600"]     satqnet twin --processes $$ARGS (the baseline)'
-	@echo 'make test  [TESTS=tests/x.py] [PYTEST_ARGS=...]  python -m pytest $$TESTS'
+	@echo 'make test  [TESTS=tests/x.py] [PYTEST_ARGS=...]  ruff check, then python -m pytest $$TESTS'
 	@echo 'make build                                       venv + colcon build only'
 	@echo 'make clean | distclean                           drop build/ install/ log/ | also .venv and caches'
 
@@ -125,8 +125,10 @@ browser:
 	  apt-get update -qq && apt-get install -y -qq chromium chromium-driver; \
 	else echo "warning: no chromium/chromedriver and no root apt-get: the browser test will be skipped" >&2; fi
 
+# The linter first (ruff.toml: pyflakes + pycodestyle), then the suite.
 # pytest exits 5 when it collected nothing: that is a failure here, not a pass.
 test: $(BUILD_STAMP) browser
+	$(VENV)/bin/ruff check --no-cache .
 	$(IN_ENV) && export SATQNET_REQUIRE_INSTALL=1 && set +e && \
 	  python -m pytest -q -p no:cacheprovider $(TESTS) $(PYTEST_ARGS); rc=$$?; \
 	  if [ "$$rc" -eq 5 ]; then echo "error: pytest collected no tests" >&2; exit 1; fi; \

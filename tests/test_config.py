@@ -42,7 +42,8 @@ def test_empty_config_fills_every_default():
 
 def test_overrides_parse_yaml_values_and_change_the_hash():
     base = load_config()
-    cfg = load_config(overrides=["time.horizon_s=600", "analysis.windows_s=[1, 60]", "service.policy=bpc", "analysis.thresholds=[0.5, 1.0]"])
+    cfg = load_config(overrides=["time.horizon_s=600", "analysis.windows_s=[1, 60]", "service.policy=bpc",
+                                 "analysis.thresholds=[0.5, 1.0]"])
     assert cfg["time"]["horizon_s"] == 600.0 and cfg["service"]["policy"] == "bpc"
     assert cfg["analysis"]["thresholds"] == [0.5, 1.0]
     assert config_hash(cfg) != config_hash(base)

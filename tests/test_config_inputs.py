@@ -264,7 +264,8 @@ def _bad_other(draw):
     if kind == "path":
         return f"traffic.cities={draw(text)}.csv_missing"
     if kind == "instant":
-        return f"time.start_utc={draw(st.sampled_from(['yesterday', '2026-13-01T00:00:00Z', '2026-01-01T00:00:00', '1e9', '[]']))}"
+        bad = draw(st.sampled_from(['yesterday', '2026-13-01T00:00:00Z', '2026-01-01T00:00:00', '1e9', '[]']))
+        return f"time.start_utc={bad}"
     if kind == "window":
         w = draw(st.one_of(st.floats(min_value=4.5, allow_nan=False),
                            st.floats(min_value=0.01, max_value=3.99).filter(lambda x: abs(x - round(x)) > 1e-6)))

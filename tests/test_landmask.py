@@ -78,7 +78,8 @@ def test_raster_is_the_land_fraction_of_each_block(step_deg):
     n_r, n_c = N_LAT // block, N_LON // block
     assert land.shape == (n_r, n_c) and lat.shape == (n_r,) and lon.shape == (n_c,)
     assert lat[0] == pytest.approx(-90 + step_deg / 2) and lon[0] == pytest.approx(-180 + step_deg / 2)
-    for bi in (0, n_r // 9, n_r // 2, n_r * 2 // 3, n_r - 1):  # raster row 0 is the South Pole, mask row 0 the North Pole
+    # raster row 0 is the South Pole, mask row 0 the North Pole
+    for bi in (0, n_r // 9, n_r // 2, n_r * 2 // 3, n_r - 1):
         r0 = (n_r - 1 - bi) * block
         want = 1.0 - MASK[r0:r0 + block].reshape(block, n_c, block).mean(axis=(0, 2))
         np.testing.assert_allclose(land[bi], want, rtol=0, atol=1e-6)
@@ -179,7 +180,8 @@ def _cases():
     lon = rng.uniform(-180, 180, 4000)
     yield "random r=100", lat, lon, 100.0
     yield "random r=800", lat[:800], lon[:800], 800.0
-    yield "poles and date line", np.array([90.0, -90.0, 0.0, 0.0, 65.0]), np.array([0.0, 180.0, 180.0, -180.0, -168.9]), 200.0
+    yield ("poles and date line", np.array([90.0, -90.0, 0.0, 0.0, 65.0]),
+           np.array([0.0, 180.0, 180.0, -180.0, -168.9]), 200.0)
 
 
 CASES = list(_cases())
@@ -202,7 +204,8 @@ def test_cold_snapped_build_stays_small_and_never_loads_the_full_mask(tmp_path):
         "st = build_stations(0.8)\n"
         # VmHWM, not ru_maxrss: Linux carries ru_maxrss over from the forking (mask-holding) test process.
         "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM:')][0].split()[1]\n"
-        "print(json.dumps({'n': st.n, 'maxrss_mb': int(hwm) / 1024, 'globe': 'global_land_mask.globe' in sys.modules}))\n")
+        "print(json.dumps({'n': st.n, 'maxrss_mb': int(hwm) / 1024,\n"
+        "                  'globe': 'global_land_mask.globe' in sys.modules}))\n")
     env = dict(os.environ, SATQNET_CACHE_DIR=str(tmp_path / "cold"))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     res = json.loads(out.stdout.strip().splitlines()[-1])

@@ -129,7 +129,8 @@ def test_check_number_accepts_numpy_and_exponent_strings():
 
     assert schema.check("link.wavelength_nm", np.float32(810.0)) == 810.0
     assert schema.check("constellation.planes", np.int64(12)) == 12
-    assert schema.check("constellation.planes", 12.0) == 12 and isinstance(schema.check("constellation.planes", 12.0), int)
+    planes = schema.check("constellation.planes", 12.0)
+    assert planes == 12 and isinstance(planes, int)
     assert schema.check("link.source_rate_hz", "1e8") == 1e8
     with pytest.raises(ConfigError):
         schema.check("link.source_rate_hz", 10**400)  # an int too large for a float

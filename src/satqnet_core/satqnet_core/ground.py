@@ -369,7 +369,8 @@ def _station_arrays(alpha, d_eq_km, row_spacing_deg, min_spacing_km, land, snap_
     cache = _cache_dir() if land == "snap" else None
     path = None
     if cache is not None:
-        path = cache / f"stations-{_cache_key(alpha, d_eq_km, row_spacing_deg, min_spacing_km, land, snap_radius_km, boxes)}.npz"
+        key = _cache_key(alpha, d_eq_km, row_spacing_deg, min_spacing_km, land, snap_radius_km, boxes)
+        path = cache / f"stations-{key}.npz"
         if path.is_file():
             try:
                 with np.load(path) as z:

@@ -287,7 +287,8 @@ def derive_from_mask(raster_step_deg=RASTER_STEP_DEG):
     block = _raster_block(raster_step_deg)
     ocean0, flips, coasts, counts = [], [], [], []
     prev_row = None  # packed last row of the band before
-    pending = None  # (row0, packed band, its West/East neighbours, packed row before it): its coast waits for the row after it
+    # (row0, packed band, its West/East neighbours, packed row before it): its coast waits for the row after it
+    pending = None
 
     def finish(item, next_row):
         r0, packed, west, east, before = item

@@ -198,7 +198,8 @@ def format_summary_table(summary, window_s=None, criterion="city"):
     rows = [w for w in summary["waits"] if w["criterion"] == criterion and w["window_s"] == window_s]
     lines.append("")
     lines.append(f"criterion {criterion}, window W = {window_s:g} s")
-    head = f"{'theta':>6} {'up':>6} {'fwd wait':>9} {'censored':>9} {'runs':>6} {'p10':>7} {'p50':>7} {'p90':>7} {'accum':>7}"
+    head = (f"{'theta':>6} {'up':>6} {'fwd wait':>9} {'censored':>9} {'runs':>6} "
+            f"{'p10':>7} {'p50':>7} {'p90':>7} {'accum':>7}")
     lines.append(head)
     lines.append("-" * len(head))
     for w in rows:
