@@ -24,9 +24,11 @@ from satqnet_core.report import (
     autocorrelation_tables,
     budget_envelope,
     effective_wait_s,
+    grid_text,
     latency_conditioned_strength,
     service_family,
     shell_family,
+    shared_grid,
     write_report,
 )
 from satqnet_core.sweep import flatten_config
@@ -44,6 +46,38 @@ def hand_table():
                                      "forward_wait.mean_s", "series.S.mean"])
     df["n_terminals"] = df["n_satellites"] * df["service.terminals"]
     return df
+
+
+def unshared_table():
+    # Two lattice families on a grid of (altitude, S). Family "A" also ran 900 km (and alpha 1.2 there),
+    # which "B" never did: that point has the smallest wait of all and would decide every envelope.
+    rows = [("a1", "A", 0.8, 550, 20, 2400, 40.0),
+            ("a2", "A", 0.8, 1200, 20, 2400, 9.0),
+            ("a3", "A", 1.2, 900, 21, 2520, 0.5),   # unshared: B has no 900 km point
+            ("a4", "A", 1.2, 1200, 20, 2400, 8.0),  # alpha is the family's own key: (1200, 20) stays shared
+            ("b1", "B", -1.0, 550, 20, 2400, 30.0),
+            ("b2", "B", -1.0, 1200, 20, 2400, 7.0)]
+    return pd.DataFrame(rows, columns=["config_hash", "family", "ground.alpha", "constellation.altitude_km",
+                                       "constellation.sats_per_plane", "n_satellites", "forward_wait.mean_s"])
+
+
+def test_shared_grid_drops_a_point_only_one_family_ran():
+    df = unshared_table()
+    fams = ["A", "B"]
+    # Without the rule A "wins" at N_sat <= 2520 with the 900 km point (0.5 s vs B's 7.0 s).
+    naive = {f: budget_envelope(df[df["family"] == f], "n_satellites", [2520])["wait_s"].iloc[0] for f in fams}
+    assert naive == {"A": 0.5, "B": 7.0}
+    shared = shared_grid(df, "family", fams, exclude=("ground.alpha",))
+    assert sorted(shared["config_hash"]) == ["a1", "a2", "a4", "b1", "b2"]
+    fair = {f: budget_envelope(shared[shared["family"] == f], "n_satellites", [2520])["wait_s"].iloc[0]
+            for f in fams}
+    # On the shared grid B is the better family: 7.0 s (b2) vs 8.0 s (a4).
+    assert fair == {"A": 8.0, "B": 7.0}
+    assert grid_text(shared, ("ground.alpha",)) == "grid: altitude {550, 1200} km; S {20}"
+    # With alpha in the grid point nothing of A (0.8, 1.2) matches B (-1): no shared point at all.
+    assert shared_grid(df, "family", fams).empty
+    # A family with no rows shares nothing.
+    assert shared_grid(df, "family", ["A", "C"]).empty
 
 
 def test_effective_wait_counts_never_up_as_infinite():

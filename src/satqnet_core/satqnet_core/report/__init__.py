@@ -22,6 +22,13 @@ budget, and it never meets a latency bound. An envelope over no
 configuration at all is NaN (no data), which the figures show as a gap and
 the CSV as an empty cell; an infinite envelope (configurations exist but
 none connects) is drawn as a triangle at the top of the panel.
+
+Shared-grid rule: a figure that compares families (lattice exponents, ADS
+vs SS, BPC vs MPC, altitudes...) keeps only the grid points every compared
+family ran (:func:`shared_grid`; a grid point is a configuration's values
+of the design keys other than the family's own), so a point swept for one
+family only cannot decide the comparison; every such panel states its grid
+(:func:`grid_text`).
 """
 
 from .document import ReportOptions, write_report
@@ -32,9 +39,11 @@ from .envelopes import (
     autocorrelation_tables,
     budget_envelope,
     effective_wait_s,
+    grid_text,
     latency_conditioned_strength,
     select_waits,
     service_family,
+    shared_grid,
     shell_family,
 )
 
@@ -50,5 +59,7 @@ __all__ = [
     "shell_family",
     "service_family",
     "autocorrelation_tables",
+    "shared_grid",
+    "grid_text",
     "write_report",
 ]

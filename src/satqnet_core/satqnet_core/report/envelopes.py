@@ -26,6 +26,10 @@ __all__ = [
     "shell_family",
     "service_family",
     "autocorrelation_tables",
+    "GRID_KEYS",
+    "grid_columns",
+    "shared_grid",
+    "grid_text",
 ]
 
 WAIT_COL = "forward_wait.mean_s"
@@ -33,6 +37,14 @@ STRENGTH_COL = "series.S.mean"
 ALPHA_FAMILIES = ("longitudinal (alpha = -1)", "uniform (alpha = 0)", "anisotropic (alpha > 0)")
 SHELL_FAMILIES = ("ADS (f_polar > 0)", "SS (f_polar = 0)")
 SERVICE_FAMILIES = ("BPC (T = 2)", "MPC (T = 3..7)")
+# Design keys that place a configuration on a sweep's grid (the shared-grid rule).
+GRID_KEYS = ("constellation.altitude_km", "constellation.planes", "constellation.sats_per_plane",
+             "constellation.polar_fraction", "ground.alpha", "service.policy", "service.terminals",
+             "time.horizon_s", "time.step_s")
+_GRID_LABELS = {"constellation.altitude_km": ("altitude", " km"), "constellation.planes": ("planes", ""),
+                "constellation.sats_per_plane": ("S", ""), "constellation.polar_fraction": ("f_polar", ""),
+                "ground.alpha": ("alpha", ""), "service.policy": ("policy", ""), "service.terminals": ("T", ""),
+                "time.horizon_s": ("horizon", " s"), "time.step_s": ("step", " s")}
 
 
 def effective_wait_s(df):
@@ -304,3 +316,81 @@ def autocorrelation_tables(waits, series, criterion="city", window_s=1.0):
     timeseries = pd.DataFrame(ts, columns=["metric", "configs", "tau_int_mean_s", "tau_int_std_s",
                                            "n_eff_min", "n_eff_max"])
     return by_th, timeseries
+
+
+def grid_columns(df, exclude=()):
+    """The grid keys (:data:`GRID_KEYS`) present in ``df`` and not in ``exclude``."""
+    return [c for c in GRID_KEYS if c in df and c not in set(exclude)]
+
+
+def _grid_points(df, cols):
+    """One hashable grid point per row (floats rounded so 0.1 and 0.1000000001 agree)."""
+    cells = []
+    for c in cols:
+        v = df[c]
+        if pd.api.types.is_numeric_dtype(v):
+            cells.append(np.round(np.asarray(v, dtype=np.float64), 9).tolist())
+        else:
+            cells.append([str(x) for x in v])
+    return list(zip(*cells)) if cells else [()] * len(df)
+
+
+def shared_grid(df, fam_col, families=None, exclude=()):
+    """Rows at the grid points that every compared family ran (the shared-grid rule).
+
+    A configuration's grid point is its tuple of :data:`GRID_KEYS` values
+    other than ``exclude`` (the keys that define or vary inside a family,
+    e.g. ``ground.alpha`` when the families are lattice exponents: the
+    anisotropic envelope over alpha 0.5..1.2 stays one family). A point is
+    shared when each family in ``families`` has at least one row there;
+    envelopes over the shared rows compare the families on equal terms (an
+    altitude or S that only one family ran cannot win its comparison).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Rows with a family column ``fam_col`` and the grid keys.
+    fam_col : str
+    families : sequence of str, optional
+        The families compared; default every value of ``fam_col``.
+    exclude : sequence of str
+        Grid keys left out of the grid point.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The rows of ``families`` at shared points (empty when none is shared).
+    """
+    if df.empty:
+        return df
+    families = list(families) if families is not None else sorted(set(df[fam_col]))
+    df = df[df[fam_col].isin(families)]
+    cols = grid_columns(df, exclude)
+    points = _grid_points(df, cols)
+    fam = np.asarray(df[fam_col])
+    shared = None
+    for f in families:
+        have = {p for p, g in zip(points, fam) if g == f}
+        shared = have if shared is None else shared & have
+    keep = np.array([p in shared for p in points], dtype=bool)
+    return df[keep]
+
+
+def _fmt_value(v):
+    return f"{v:g}" if isinstance(v, (int, float, np.integer, np.floating)) else str(v)
+
+
+def grid_text(df, exclude=()):
+    """The grid of ``df`` in words: every grid key's values (a panel states its grid)."""
+    if df.empty:
+        return "grid: none"
+    parts = []
+    for c in grid_columns(df, exclude):
+        name, unit = _GRID_LABELS.get(c, (c, ""))
+        vals = sorted(set(df[c].tolist()), key=lambda x: (isinstance(x, str), x))
+        if len(vals) > 8 and not any(isinstance(v, str) for v in vals):
+            text = f"{_fmt_value(vals[0])}..{_fmt_value(vals[-1])} ({len(vals)} values)"
+        else:
+            text = ", ".join(_fmt_value(v) for v in vals)
+        parts.append(f"{name} {{{text}}}{unit}")
+    return "grid: " + "; ".join(parts)

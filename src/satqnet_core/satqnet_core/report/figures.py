@@ -6,6 +6,8 @@ returns the table. Infinite waits are drawn as triangles on a panel's top
 edge, missing envelopes as gaps.
 """
 
+import textwrap
+
 import numpy as np
 import pandas as pd
 
@@ -71,9 +73,11 @@ def _mark_empty(ax, text):
 
 
 def _finish(ctx, fig, path, context):
-    """Context line at the bottom, layout, PNG."""
-    fig.text(0.5, 0.005, context, ha="center", va="bottom", fontsize=7, color="0.3")
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    """Context line(s) at the bottom (wrapped to the figure's width), layout, PNG."""
+    lines = textwrap.wrap(context, width=max(60, int(fig.get_figwidth() * 19))) or [""]
+    fig.text(0.5, 0.005, "\n".join(lines), ha="center", va="bottom", fontsize=7, color="0.3")
+    bottom = min(0.3, (0.12 + 0.11 * len(lines)) / fig.get_figheight())
+    fig.tight_layout(rect=(0, bottom, 1, 1))
     fig.savefig(path, dpi=ctx.options.dpi)
     _plt().close(fig)
 
@@ -94,7 +98,7 @@ def _fmt_budget(b):
 
 
 def _theta_panels(doc, ctx, df, fam_col, families, budget_col, budgets, kind, name, title, ylabel,
-                  budget_label):
+                  budget_label, grid=""):
     """Panels per budget: envelope value vs theta, one curve per family."""
     plt = _plt()
     o = ctx.options
@@ -119,13 +123,13 @@ def _theta_panels(doc, ctx, df, fam_col, families, budget_col, budgets, kind, na
         ax.set_ylabel(ylabel)
     _legend(axes)
     fig.suptitle(title, fontsize=10)
-    _finish(ctx, fig, doc.out / "figures" / f"{name}.png", ctx.line(df))
+    _finish(ctx, fig, doc.out / "figures" / f"{name}.png", ctx.line(df, grid))
     table.to_csv(doc.out / "data" / f"{name}.csv", index=False)
     return table
 
 
 def _budget_panels(doc, ctx, df, fam_col, families, budget_col, thresholds, name, title, xlabel,
-                   mark_first=False):
+                   mark_first=False, grid=""):
     """Panels per theta: minimum mean wait vs budget, one curve per family."""
     plt = _plt()
     table = _envelope_long(df, [fam_col, "threshold"], budget_col, None, "wait", ctx.options.w_max_s)
@@ -149,12 +153,12 @@ def _budget_panels(doc, ctx, df, fam_col, families, budget_col, thresholds, name
         _mark_empty(ax, "no data")
     _legend(axes)
     fig.suptitle(title, fontsize=10)
-    _finish(ctx, fig, doc.out / "figures" / f"{name}.png", ctx.line(df))
+    _finish(ctx, fig, doc.out / "figures" / f"{name}.png", ctx.line(df, grid))
     table.to_csv(doc.out / "data" / f"{name}.csv", index=False)
     return table
 
 
-def _vs_planes(doc, ctx, df, curve_col, curves, label, color, ths, name, caption, missing):
+def _vs_planes(doc, ctx, df, curve_col, curves, label, color, ths, name, caption, missing, grid=""):
     o = ctx.options
     plt = _plt()
     if df.empty or df["constellation.planes"].nunique() < 2:
@@ -184,8 +188,8 @@ def _vs_planes(doc, ctx, df, curve_col, curves, label, color, ths, name, caption
         for r in (0, 1):
             axes[r][c].set_xlabel("orbital planes P")
     _legend(axes)
-    _finish(ctx, fig, doc.out / "figures" / f"{name}.png", ctx.line(df))
+    _finish(ctx, fig, doc.out / "figures" / f"{name}.png", ctx.line(df, grid))
     table = pd.merge(wait, strength, on=[curve_col, "constellation.planes", "threshold"], how="outer",
                      suffixes=("_wait", "_strength"))
     table.to_csv(doc.out / "data" / f"{name}.csv", index=False)
-    doc.fig(name, caption + ". " + ctx.line(df) + ".")
+    doc.fig(name, caption + ". " + ctx.line(df, grid) + ".")

@@ -27,6 +27,8 @@ from .envelopes import (
     _thresholds_present,
     _with_family,
     alpha_family,
+    grid_text,
+    shared_grid,
     autocorrelation_tables,
     select_waits,
     service_family,
@@ -51,6 +53,21 @@ def _section_header_note(doc, selection_text):
     doc.p(f"Selection: {selection_text}.")
 
 
+def _shared(doc, sel, fams, exclude, fam_col="family"):
+    """The shared grid of a family comparison (envelopes.shared_grid) and its description."""
+    n0 = int(sel["config_hash"].nunique())
+    shared = shared_grid(sel, fam_col, fams, exclude)
+    n1 = int(shared["config_hash"].nunique()) if not shared.empty else 0
+    grid = "shared " + grid_text(shared, exclude)
+    if shared.empty:
+        doc.missing("the compared families share no grid point (no configuration of one family has a "
+                    "counterpart with the same altitude, planes, S, ... in every other).")
+    else:
+        doc.p(f"Shared grid (every compared family ran these points; {n0 - n1} of {n0} configurations of the "
+              f"selection lie off it and are left out): {grid_text(shared, exclude)[6:]}.")
+    return shared, grid
+
+
 def _section_ground(doc, ctx, base):
     o = ctx.options
     doc.h(2, "1. Ground-station geometry")
@@ -63,29 +80,33 @@ def _section_ground(doc, ctx, base):
     if len(fams) < 2:
         doc.missing("the sweep has fewer than two alpha families (-1, 0, > 0) at this selection.")
         return
+    sel, grid = _shared(doc, sel, fams, ("ground.alpha",))
+    if sel.empty:
+        return
     ths = _thresholds_present(sel, o.thresholds)
     if ths:
         _budget_panels(doc, ctx, sel, "family", fams, "n_satellites", ths, "ground_wait_vs_budget",
-                       "minimum mean forward wait vs satellite budget", "satellite budget N_sat", mark_first=True)
+                       "minimum mean forward wait vs satellite budget", "satellite budget N_sat", mark_first=True,
+                       grid=grid)
         doc.fig("ground_wait_vs_budget",
                 "Minimum mean forward wait vs satellite budget per ground geometry (envelope over N_sat <= B); "
-                "dotted lines: the smallest budget at which the threshold is reached. " + ctx.line(sel) + ".")
+                "dotted lines: the smallest budget at which the threshold is reached. " + ctx.line(sel, grid) + ".")
     else:
         doc.missing(f"none of the thresholds {list(o.thresholds)} is in the results.")
     _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.budgets), "wait",
                   "ground_wait_vs_theta", "minimum mean forward wait vs threshold at fixed satellite budgets",
-                  "minimum mean forward wait (s)", "N_sat")
+                  "minimum mean forward wait (s)", "N_sat", grid=grid)
     doc.fig("ground_wait_vs_theta",
             "Minimum mean forward wait vs connectivity threshold at satellite budgets "
-            f"{', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel) + ".")
+            f"{', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel, grid) + ".")
     _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.budgets), "strength",
                   "ground_strength_vs_theta", f"latency-conditioned strength (W_max = {o.w_max_s:g} s)",
-                  "best mean S (ebit/s)", "N_sat")
+                  "best mean S (ebit/s)", "N_sat", grid=grid)
     doc.fig("ground_strength_vs_theta",
             f"Latency-conditioned active-link strength (best time-averaged S among configurations with mean "
             f"forward wait <= W_max = {o.w_max_s:g} s) vs threshold at satellite budgets <= "
             f"{', '.join(_fmt_budget(b) for b in o.budgets)}; gaps: no configuration meets the bound. "
-            + ctx.line(sel) + ".")
+            + ctx.line(sel, grid) + ".")
 
 
 def _section_constellation(doc, ctx, base):
@@ -100,27 +121,30 @@ def _section_constellation(doc, ctx, base):
     if len(fams) < 2:
         doc.missing("the sweep lacks ADS or single-shell (f_polar = 0) configurations at this selection.")
         return
+    sel, grid = _shared(doc, sel, fams, ("constellation.polar_fraction",))
+    if sel.empty:
+        return
     if _thresholds_present(sel, [o.theta_full]):
         _budget_panels(doc, ctx, sel, "family", fams, "n_satellites", [o.theta_full],
                        "constellation_wait_vs_budget", "minimum mean forward wait vs satellite budget",
-                       "satellite budget N_sat")
+                       "satellite budget N_sat", grid=grid)
         doc.fig("constellation_wait_vs_budget",
                 f"ADS vs SS: minimum mean forward wait at theta = {o.theta_full:g} vs satellite budget. "
-                + ctx.line(sel) + ".")
+                + ctx.line(sel, grid) + ".")
     else:
         doc.missing(f"threshold {o.theta_full:g} is not in the results.")
     _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.ads_budgets), "wait",
                   "constellation_wait_vs_theta", "minimum mean forward wait vs threshold",
-                  "minimum mean forward wait (s)", "N_sat")
+                  "minimum mean forward wait (s)", "N_sat", grid=grid)
     doc.fig("constellation_wait_vs_theta",
             f"ADS vs SS: minimum mean forward wait vs threshold at satellite budgets "
-            f"{', '.join(_fmt_budget(b) for b in o.ads_budgets)}. " + ctx.line(sel) + ".")
+            f"{', '.join(_fmt_budget(b) for b in o.ads_budgets)}. " + ctx.line(sel, grid) + ".")
     _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.budgets), "strength",
                   "constellation_strength_vs_theta", f"latency-conditioned strength (W_max = {o.w_max_s:g} s)",
-                  "best mean S (ebit/s)", "N_sat")
+                  "best mean S (ebit/s)", "N_sat", grid=grid)
     doc.fig("constellation_strength_vs_theta",
             f"ADS vs SS: latency-conditioned strength (W_max = {o.w_max_s:g} s) vs threshold at satellite budgets "
-            f"<= {', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel) + ".")
+            f"<= {', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel, grid) + ".")
 
 
 def _section_service(doc, ctx, base):
@@ -132,42 +156,44 @@ def _section_service(doc, ctx, base):
     _section_header_note(doc, f"anisotropic lattice (alpha > 0), ADS f_polar = {o.ref_polar_fraction:g}; "
                               "BPC = policy bpc with T = 2, MPC = envelope over T = 3..7")
     fams = [f for f in SERVICE_FAMILIES if not sel.empty and (sel["family"] == f).any()]
+    if len(fams) >= 2:
+        sel, grid = _shared(doc, sel, fams, ("service.policy", "service.terminals"))
     if len(fams) < 2:
         doc.missing("the sweep lacks BPC (T = 2) or MPC (T = 3..7) configurations at this selection.")
-    else:
+    elif not sel.empty:
         if _thresholds_present(sel, [o.theta_full]):
             _budget_panels(doc, ctx, sel, "family", fams, "n_satellites", [o.theta_full],
                            "service_wait_vs_budget", "minimum mean forward wait vs satellite budget",
-                           "satellite budget N_sat")
+                           "satellite budget N_sat", grid=grid)
             doc.fig("service_wait_vs_budget",
                     f"BPC vs MPC: minimum mean forward wait at theta = {o.theta_full:g} vs satellite budget. "
-                    + ctx.line(sel) + ".")
+                    + ctx.line(sel, grid) + ".")
             _budget_panels(doc, ctx, sel, "family", fams, "n_terminals", [o.theta_full],
                            "service_wait_vs_terminals", "minimum mean forward wait vs terminal budget",
-                           "terminal budget N_sat x T")
+                           "terminal budget N_sat x T", grid=grid)
             doc.fig("service_wait_vs_terminals",
                     f"BPC vs MPC: minimum mean forward wait at theta = {o.theta_full:g} vs terminal budget "
-                    "N_sat x T (envelope over N_sat x T <= B). " + ctx.line(sel) + ".")
+                    "N_sat x T (envelope over N_sat x T <= B). " + ctx.line(sel, grid) + ".")
         else:
             doc.missing(f"threshold {o.theta_full:g} is not in the results.")
         _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.budgets), "wait",
                       "service_wait_vs_theta_satellites", "minimum mean forward wait vs threshold",
-                      "minimum mean forward wait (s)", "N_sat")
+                      "minimum mean forward wait (s)", "N_sat", grid=grid)
         doc.fig("service_wait_vs_theta_satellites",
                 f"BPC vs MPC: minimum mean forward wait vs threshold at satellite budgets "
-                f"{', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel) + ".")
+                f"{', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel, grid) + ".")
         _theta_panels(doc, ctx, sel, "family", fams, "n_terminals", list(o.terminal_budgets), "wait",
                       "service_wait_vs_theta_terminals", "minimum mean forward wait vs threshold",
-                      "minimum mean forward wait (s)", "N_sat x T")
+                      "minimum mean forward wait (s)", "N_sat x T", grid=grid)
         doc.fig("service_wait_vs_theta_terminals",
                 f"BPC vs MPC: minimum mean forward wait vs threshold at terminal budgets "
-                f"{', '.join(_fmt_budget(b) for b in o.terminal_budgets)}. " + ctx.line(sel) + ".")
+                f"{', '.join(_fmt_budget(b) for b in o.terminal_budgets)}. " + ctx.line(sel, grid) + ".")
         _theta_panels(doc, ctx, sel, "family", fams, "n_terminals", list(o.terminal_budgets), "strength",
                       "service_strength_vs_theta", f"latency-conditioned strength (W_max = {o.w_max_s:g} s)",
-                      "best mean S (ebit/s)", "N_sat x T")
+                      "best mean S (ebit/s)", "N_sat x T", grid=grid)
         doc.fig("service_strength_vs_theta",
                 f"BPC vs MPC: latency-conditioned strength (W_max = {o.w_max_s:g} s) vs threshold at terminal "
-                f"budgets <= {', '.join(_fmt_budget(b) for b in o.terminal_budgets)}. " + ctx.line(sel) + ".")
+                f"budgets <= {', '.join(_fmt_budget(b) for b in o.terminal_budgets)}. " + ctx.line(sel, grid) + ".")
     _section_wait_vs_t(doc, ctx, base)
 
 
@@ -183,6 +209,9 @@ def _section_wait_vs_t(doc, ctx, base):
          & (np.asarray(base["n_terminals"], dtype=float) <= o.t_max_terminals)
          & _eq(base, "threshold", o.theta_full))
     sel = _with_family(base[m], "family", alpha_family, "ground.alpha")
+    if not sel.empty:
+        sel = shared_grid(sel, "family", sorted(set(sel["family"])), ("ground.alpha",))
+    grid = "shared " + grid_text(sel, ("ground.alpha",))
     if sel.empty or sel["service.terminals"].nunique() < 2:
         doc.missing(f"the wait-vs-T figure needs several T values with N_sat x T <= {o.t_max_terminals} "
                     f"at theta = {o.theta_full:g}.")
@@ -199,12 +228,12 @@ def _section_wait_vs_t(doc, ctx, base):
     _wait_axis(ax, table["wait_s"])
     _legend(ax)
     ax.set_title(f"theta = {o.theta_full:g}, N_sat x T <= {o.t_max_terminals}", fontsize=9)
-    _finish(ctx, fig, doc.out / "figures" / "service_wait_vs_T.png", ctx.line(sel))
+    _finish(ctx, fig, doc.out / "figures" / "service_wait_vs_T.png", ctx.line(sel, grid))
     table.to_csv(doc.out / "data" / "service_wait_vs_T.csv", index=False)
     doc.fig("service_wait_vs_T",
             f"Minimum mean forward wait at theta = {o.theta_full:g} vs terminals per satellite T under a terminal "
             f"budget N_sat x T <= {o.t_max_terminals}, per ground geometry (f_polar = {o.ref_polar_fraction:g}; "
-            "T = 2 under either policy, T >= 3 MPC). " + ctx.line(sel) + ".")
+            "T = 2 under either policy, T >= 3 MPC). " + ctx.line(sel, grid) + ".")
 
 
 def _section_secondary(doc, ctx, base):
@@ -234,8 +263,12 @@ def _section_secondary(doc, ctx, base):
     if planes:
         rows = []
         fig, axes = plt.subplots(len(planes), len(ths), figsize=(4.4 * len(ths), 3.3 * len(planes)), squeeze=False)
+        used = []
         for r, P in enumerate(planes):
             sp = sel[_eq(sel, "constellation.planes", P)]
+            sp = shared_grid(sp, "constellation.altitude_km", sorted(set(sp["constellation.altitude_km"])),
+                             ("constellation.altitude_km",))
+            used.append(sp)
             env = _envelope_long(sp, ["constellation.altitude_km", "threshold"], "n_satellites", None, "wait",
                                  o.w_max_s)
             env.insert(0, "constellation.planes", P)
@@ -252,25 +285,30 @@ def _section_secondary(doc, ctx, base):
                 _wait_axis(ax, env[np.isclose(env["threshold"], th)]["wait_s"])
                 _mark_empty(ax, "no data")
         _legend(axes)
-        used = sel[np.isin(np.asarray(sel["constellation.planes"]), planes)]
-        _finish(ctx, fig, doc.out / "figures" / "secondary_wait_vs_budget.png", ctx.line(used))
+        used = pd.concat(used)
+        grid = "per panel, altitudes on a shared " + grid_text(used, ("constellation.altitude_km",))
+        _finish(ctx, fig, doc.out / "figures" / "secondary_wait_vs_budget.png", ctx.line(used, grid))
         pd.concat(rows, ignore_index=True).to_csv(doc.out / "data" / "secondary_wait_vs_budget.csv", index=False)
         doc.fig("secondary_wait_vs_budget",
                 f"Minimum mean forward wait vs satellite budget per altitude, for {', '.join(map(str, planes))} "
-                "orbital planes (envelope over satellites per plane). " + ctx.line(used) + ".")
+                "orbital planes (envelope over satellites per plane; each panel keeps the points every "
+                "altitude ran). " + ctx.line(used, grid) + ".")
     else:
         doc.missing(f"no configurations with {list(o.planes_panels)} planes.")
 
     # (b) wait and strength vs planes at S = spp_ref, per altitude.
     sp = sel[_eq(sel, "constellation.sats_per_plane", o.spp_ref)]
+    sp = shared_grid(sp, "constellation.altitude_km", alts, ("constellation.altitude_km",))
     _vs_planes(doc, ctx, sp, "constellation.altitude_km", alts, lambda h: f"{h:g} km", alt_color, ths,
                "secondary_vs_planes_altitude",
                f"Mean forward wait (top) and latency-conditioned strength (bottom, W_max = {o.w_max_s:g} s) vs "
                f"number of orbital planes per altitude at S = {o.spp_ref} satellites per plane",
-               f"no configurations with {o.spp_ref} satellites per plane over several plane counts.")
+               f"no configurations with {o.spp_ref} satellites per plane over several plane counts.",
+               grid="shared " + grid_text(sp, ("constellation.altitude_km",)))
     # (c) vs planes per S at the reference altitude.
     sh = sel[_eq(sel, "constellation.altitude_km", o.altitude_ref_km)]
     spps = sorted(set(sh["constellation.sats_per_plane"].astype(int))) if not sh.empty else []
+    sh = shared_grid(sh, "constellation.sats_per_plane", spps, ("constellation.sats_per_plane",))
     cm2 = plt.get_cmap("viridis")
 
     def spp_color(s):
@@ -280,7 +318,8 @@ def _section_secondary(doc, ctx, base):
                "secondary_vs_planes_spp",
                f"Mean forward wait (top) and latency-conditioned strength (bottom, W_max = {o.w_max_s:g} s) vs "
                f"number of orbital planes per satellites-per-plane S at h = {o.altitude_ref_km:g} km",
-               f"no configurations at {o.altitude_ref_km:g} km over several plane counts.")
+               f"no configurations at {o.altitude_ref_km:g} km over several plane counts.",
+               grid="shared " + grid_text(sh, ("constellation.sats_per_plane",)))
 
 
 def _lattice_params(series):
