@@ -48,6 +48,9 @@ def per_epoch_trace(scenario):
 def assert_traces_equal(a, b):
     for name in TRACE_FIELDS:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    # the stranded-city counts: read off the window forest (batch) or the edge lists (per epoch)
+    np.testing.assert_array_equal(a.station_use.counts, b.station_use.counts, err_msg="station_use")
+    assert a.station_use.n_epochs == a.n_epochs
 
 
 def test_fused_batch_path_is_bit_identical_to_the_per_epoch_path(small_scenario):

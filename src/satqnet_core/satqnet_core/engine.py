@@ -11,6 +11,10 @@ the same code:
   ``kernels.run_block`` per block of epochs (propagation, edges and window
   forest without Python per epoch), bit-identical to the three seams above
   run one epoch at a time (tests/test_perf_equivalence.py).
+
+Both paths also count, per station, the epochs in which it is served, paired
+with a city elsewhere, and in the cities' majority component
+(:class:`StationUse`, the stranded-city diagnostics of ``summary.json``).
 """
 
 import math
@@ -18,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .earth import OMEGA_EARTH_RAD_S, R_EARTH_M
 from .graph import WindowForest
@@ -46,8 +51,8 @@ from .kernels import (
     visible_pairs,
 )
 
-__all__ = ["BATCH_BLOCK_EPOCHS", "EdgeList", "LinkService", "Connectivity", "Trace", "run_trace", "orbit_elements",
-           "fast_orbit_matches"]
+__all__ = ["BATCH_BLOCK_EPOCHS", "EdgeList", "LinkService", "Connectivity", "StationUse", "Trace", "run_trace",
+           "orbit_elements", "fast_orbit_matches"]
 
 # Epochs per fused-kernel call and per block of Scenario.satellite_ecef_m:
 # the ROS orbit node propagates in the same aligned blocks, so both
@@ -231,6 +236,142 @@ class LinkService:
         return out
 
 
+@njit(cache=True)
+def _station_use_epoch(ea, eb, n, st_cities, n_cities, parent, size, cities, counts):
+    """Add one epoch's instantaneous graph (the first n edges ea/eb) to the per-station counts.
+
+    ``counts`` rows: 0 served (the station is in a component of >= 2
+    stations, i.e. has an edge), 1 paired (its component holds a city of
+    another station; stations without cities: never), 2 majority (its
+    component holds more than half of all cities; stations without cities:
+    never); ``counts[3, 0]`` counts the epochs. Any spanning forest of the
+    graph gives the same counts as its full edge list.
+    """
+    N = parent.shape[0]
+    for g in range(N):
+        parent[g] = g
+        size[g] = 1
+        cities[g] = st_cities[g]
+    for i in range(n):
+        ra = ea[i]
+        while parent[ra] != ra:
+            ra = parent[ra]
+        rb = eb[i]
+        while parent[rb] != rb:
+            rb = parent[rb]
+        if ra != rb:
+            if size[ra] < size[rb]:
+                ra, rb = rb, ra
+            parent[rb] = ra
+            size[ra] += size[rb]
+            cities[ra] += cities[rb]
+    for g in range(N):
+        r = g
+        while parent[r] != r:
+            r = parent[r]
+        if size[r] > 1:
+            counts[0, g] += 1
+        own = st_cities[g]
+        if own > 0:
+            c = cities[r]
+            if c > own:
+                counts[1, g] += 1
+            if 2 * c > n_cities:
+                counts[2, g] += 1
+    counts[3, 0] += 1
+
+
+@njit(cache=True)
+def _run_block_use(k0, k1, step_s, use_orbit, orbit, pos, pos_block, st, vc, lk, eb, fs, tr, use):
+    """:func:`~satqnet_core.kernels.run_block` one epoch at a time, plus the per-station counts.
+
+    After epoch k the forest's leading edges of weight k are a spanning
+    forest of the instantaneous graph G_k (``forest_push`` takes E_k
+    first), so the counts cost O(N) per epoch. Same return as ``run_block``.
+    """
+    fa, fb, fw, nf_arr, st_cities = fs.fa, fs.fb, fs.fw, fs.nf, fs.st_cities
+    n_cities, parent, size, cities, counts = use
+    for k in range(k0, k1):
+        kk, status = run_block(k, k + 1, step_s, use_orbit, orbit, pos, pos_block[k - k0:], st, vc, lk, eb, fs, tr)
+        if status != 0:
+            return kk, status
+        m = 0
+        nf = nf_arr[0]
+        while m < nf and fw[m] == k:
+            m += 1
+        _station_use_epoch(fa, fb, m, st_cities, n_cities, parent, size, cities, counts)
+    return k1, 0
+
+
+class StationUse:
+    """Per-station epoch counts behind the stranded-city diagnostics (README, summary.json ``cities``).
+
+    For each epoch's instantaneous graph G_k (W = dt) and each station:
+    *served* (it has at least one service edge), *paired* (its component
+    holds a city mapped to another station) and *majority* (its component
+    holds more than half of all cities). :class:`Connectivity` and
+    :func:`run_trace` fill it; the batch path reads G_k off the window
+    forest, the per-epoch path off the edge list (same counts).
+
+    Parameters
+    ----------
+    station_cities : (N,) int array
+        Cities mapped to each station.
+    city_station : (n_cities,) int array, optional
+        Station of each city (for the per-city view).
+    city_names : sequence of str, optional
+    """
+
+    def __init__(self, station_cities, city_station=None, city_names=None):
+        self.station_cities = np.ascontiguousarray(station_cities, dtype=np.int64)
+        n = self.station_cities.shape[0]
+        self.n_cities = int(self.station_cities.sum())
+        self.city_station = None if city_station is None else np.asarray(city_station, np.int64)
+        self.city_names = None if city_names is None else [str(c) for c in city_names]
+        self._parent = np.zeros(n, np.int64)
+        self._size = np.zeros(n, np.int64)
+        self._cities = np.zeros(n, np.int64)
+        self.counts = np.zeros((4, max(n, 1)), np.int64)
+
+    def reset(self):
+        self.counts[:] = 0
+
+    def args(self):
+        """The kernels' argument tuple (counts updated in place)."""
+        return (self.n_cities, self._parent, self._size, self._cities, self.counts)
+
+    def push(self, a, b):
+        """Add one epoch from its edge list (station index arrays a, b)."""
+        a = np.ascontiguousarray(a, dtype=np.int64)
+        b = np.ascontiguousarray(b, dtype=np.int64)
+        _station_use_epoch(a, b, a.shape[0], self.station_cities, *self.args())
+
+    @property
+    def n_epochs(self):
+        """Epochs counted."""
+        return int(self.counts[3, 0])
+
+    @property
+    def served(self):
+        """(N,) epochs in which each station has >= 1 edge."""
+        return self.counts[0, :self.station_cities.shape[0]].copy()
+
+    @property
+    def paired(self):
+        """(N,) epochs in which each station's component holds a city of another station."""
+        return self.counts[1, :self.station_cities.shape[0]].copy()
+
+    @property
+    def majority(self):
+        """(N,) epochs in which each station lies in the component holding > half of the cities."""
+        return self.counts[2, :self.station_cities.shape[0]].copy()
+
+    def copy(self):
+        out = StationUse(self.station_cities, self.city_station, self.city_names)
+        out.counts[:] = self.counts
+        return out
+
+
 @dataclass
 class Trace:
     """Per-epoch series of one run and its window/accumulation tables."""
@@ -251,6 +392,7 @@ class Trace:
     need_pairs: np.ndarray
     need_lcc: np.ndarray
     timing: dict = field(default_factory=dict)
+    station_use: object = None
 
     @property
     def n_epochs(self):
@@ -258,7 +400,7 @@ class Trace:
 
     @classmethod
     def from_series(cls, step_s, n_stations, counts, windows_n, lcc_frac, city_frac, S, E, n_edges, win_pairs,
-                    win_lcc, accum, timing=None):
+                    win_lcc, accum, timing=None, station_use=None):
         """A trace holding copies of the given series (every front-end assembles its trace here).
 
         Parameters
@@ -275,6 +417,9 @@ class Trace:
         accum : (2 * n_thresholds, K) int array
             A_k in epochs, -1 where never reached.
         timing : dict, optional
+        station_use : StationUse, optional
+            Per-station counts (copied); without them the summary has no
+            stranded-city keys.
         """
         return cls(
             step_s=float(step_s), n_stations=int(n_stations), total_pairs=int(counts.total_pairs),
@@ -283,7 +428,8 @@ class Trace:
             S=np.array(S, np.float64), E=np.array(E, np.float64), n_edges=np.array(n_edges, np.int64),
             win_pairs=np.array(win_pairs, np.int64), win_lcc=np.array(win_lcc, np.int64),
             accum=np.array(accum, np.int64), need_pairs=np.array(counts.need_pairs, np.int64),
-            need_lcc=np.array(counts.need_lcc, np.int64), timing=dict(timing or {}))
+            need_lcc=np.array(counts.need_lcc, np.int64), timing=dict(timing or {}),
+            station_use=None if station_use is None else station_use.copy())
 
     @property
     def t_s(self):
@@ -318,13 +464,18 @@ class Connectivity:
     thresholds : sequence of float
     n_epochs : int
         K.
+    city_station : (n_cities,) int array, optional
+    city_names : sequence of str, optional
+        For the per-city view of :attr:`station_use`.
     """
 
-    def __init__(self, step_s, n_stations, station_cities, windows_n, thresholds, n_epochs):
+    def __init__(self, step_s, n_stations, station_cities, windows_n, thresholds, n_epochs, city_station=None,
+                 city_names=None):
         self.step_s = float(step_s)
         self.n_stations = int(n_stations)
         K = int(n_epochs)
         self.forest = WindowForest(self.n_stations, station_cities, windows_n, thresholds, K)
+        self.station_use = StationUse(station_cities, city_station, city_names)
         self.S = np.zeros(K)
         self.E = np.zeros(K)
         self.n_edges = np.zeros(K, np.int64)
@@ -332,10 +483,11 @@ class Connectivity:
     @classmethod
     def from_scenario(cls, scenario):
         return cls(scenario.step_s, scenario.n_stations, scenario.station_cities, scenario.windows_n,
-                   scenario.thresholds, scenario.n_epochs)
+                   scenario.thresholds, scenario.n_epochs, scenario.city_station, scenario.cities.name)
 
     def reset(self):
         self.forest.reset()
+        self.station_use.reset()
         self.S[:] = 0.0
         self.E[:] = 0.0
         self.n_edges[:] = 0
@@ -348,6 +500,7 @@ class Connectivity:
         """Add epoch k = ``next_epoch``'s edges; return its instantaneous metrics."""
         k = self.forest.next_epoch
         pairs, lcc = self.forest.push(edges.a, edges.b)
+        self.station_use.push(edges.a, edges.b)
         n = len(edges)
         # left-to-right in list order, as the fused batch path sums
         e = float(rate_sum(np.ascontiguousarray(edges.rate_hz, dtype=np.float64), n))
@@ -372,7 +525,7 @@ class Connectivity:
         return Trace.from_series(
             self.step_s, self.n_stations, f.counts, f.windows_n, f.inst_lcc / self.n_stations,
             f.inst_pairs / total if total else np.ones(f.n_epochs), self.S, self.E, self.n_edges,
-            f.win_pairs, f.win_lcc, f.accum, timing)
+            f.win_pairs, f.win_lcc, f.accum, timing, self.station_use)
 
 
 def orbit_elements(scenario):
@@ -466,6 +619,7 @@ def run_trace(scenario, progress=None, block_epochs=BATCH_BLOCK_EPOCHS, link=Non
     pos = np.zeros((n_sat, 3))
     no_block = np.zeros((0, n_sat, 3))
     orbit_t = orbit.args()
+    use_t = conn.station_use.args()
     t_setup = time.perf_counter() - t0
     K = scenario.n_epochs
     step = float(scenario.step_s)
@@ -477,7 +631,8 @@ def run_trace(scenario, progress=None, block_epochs=BATCH_BLOCK_EPOCHS, link=Non
         while k < k1:
             st, vc, lk, eb = link.kernel_args(n_sat)
             given = no_block if fast_orbit else pos_block[k - k0:]
-            k, status = run_block(k, k1, step, bool(fast_orbit), orbit_t, pos, given, st, vc, lk, eb, fs.args, tr)
+            k, status = _run_block_use(k, k1, step, bool(fast_orbit), orbit_t, pos, given, st, vc, lk, eb, fs.args,
+                                       tr, use_t)
             if status:
                 link.grow_candidates(status)
         f.mark_filled(k1)

@@ -21,6 +21,7 @@ from .waits import waits_summary
 __all__ = [
     "json_safe",
     "summarize",
+    "city_diagnostics",
     "summary_json",
     "epochs_table",
     "write_epochs_parquet",
@@ -96,7 +97,52 @@ def summarize(trace, cfg, scenario_counts):
         "series": series,
         "waits": waits,
     }
+    use = getattr(trace, "station_use", None)
+    if use is not None and use.city_station is not None and use.n_epochs:
+        out.update(city_diagnostics(use))
     return json_safe(out)
+
+
+def city_diagnostics(use):
+    """The stranded-city keys of ``summary.json``: ``cities`` and ``stranded`` (README).
+
+    Parameters
+    ----------
+    use : engine.StationUse
+        Per-station epoch counts with the city -> station map.
+
+    Returns
+    -------
+    dict
+        ``cities``: per city (file order) ``name``, ``station``,
+        ``served_fraction`` (epochs its station has >= 1 edge),
+        ``paired_fraction`` (epochs it is connected to a city of another
+        station), ``majority_fraction`` (epochs its station is in the
+        component of G_k holding more than half of the cities), fractions of
+        the K epochs at W = dt. ``stranded``: the names with
+        ``never_served``, ``never_paired`` and ``never_in_majority`` (a
+        fraction of 0), and ``stations``, the stations of the
+        ``never_in_majority`` cities (while one is listed, theta = 1 is
+        never reached instantaneously).
+    """
+    K = use.n_epochs
+    cs = np.asarray(use.city_station, np.int64)
+    names = use.city_names or [f"city {i}" for i in range(cs.shape[0])]
+    served, paired, major = use.served[cs], use.paired[cs], use.majority[cs]
+    cities = {
+        "name": list(names),
+        "station": cs.tolist(),
+        "served_fraction": (served / K).tolist(),
+        "paired_fraction": (paired / K).tolist(),
+        "majority_fraction": (major / K).tolist(),
+    }
+    stranded = {
+        "never_served": [n for n, v in zip(names, served) if v == 0],
+        "never_paired": [n for n, v in zip(names, paired) if v == 0],
+        "never_in_majority": [n for n, v in zip(names, major) if v == 0],
+        "stations": sorted({int(s) for s, v in zip(cs, major) if v == 0}),
+    }
+    return {"cities": cities, "stranded": stranded}
 
 
 def summary_json(summary):
@@ -196,4 +242,26 @@ def format_summary_table(summary, window_s=None, criterion="city"):
             f"{_fmt(d['p50_s']) if d['count'] else '-':>7} {_fmt(d['p90_s']) if d['count'] else '-':>7} "
             f"{_fmt(acc):>7}")
     lines.append("(seconds; fwd wait = mean forward wait over finite values; p10/p50/p90 of down runs)")
+    lines += _stranded_lines(summary)
     return "\n".join(lines)
+
+
+def _names(names, limit=8):
+    text = ", ".join(names[:limit])
+    return text + (f" (+{len(names) - limit} more)" if len(names) > limit else "") if names else "none"
+
+
+def _stranded_lines(summary):
+    """Stranded-city lines of the terminal table (absent without the ``cities`` keys)."""
+    c, st = summary.get("cities"), summary.get("stranded")
+    if not c or not st:
+        return []
+    order = sorted(range(len(c["name"])), key=lambda i: (c["served_fraction"][i], c["name"][i]))[:5]
+    stations = ", ".join(str(s) for s in st["stations"]) or "-"
+    return [
+        "",
+        f"stranded cities (never in the cities' majority component, W = dt): {_names(st['never_in_majority'])}"
+        f" [stations {stations}]",
+        f"never served: {_names(st['never_served'])}   never paired: {_names(st['never_paired'])}",
+        "least served: " + ", ".join(f"{c['name'][i]} {c['served_fraction'][i]:.3f}" for i in order),
+    ]

@@ -4,11 +4,23 @@ Listed in :data:`satqnet_core.cli.VERBS`; the work is in
 :mod:`satqnet_core.sweep`.
 """
 
+import argparse
 import sys
 
 from .args import add_config_args, positive_int
 
 __all__ = ["register", "cmd_sweep"]
+
+
+def _seed(text):
+    """argparse type of --seed: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is not >= 0")
+    return value
 
 
 def register(subparsers):
@@ -29,6 +41,10 @@ def register(subparsers):
                    help="run on a Dask cluster: a scheduler address, or 'local' for a LocalCluster on 127.0.0.1")
     p.add_argument("--no-retry-failed", dest="retry_failed", action="store_false",
                    help="skip configurations recorded as failed instead of retrying them")
+    p.add_argument("--sample", type=positive_int, metavar="N",
+                   help="run a stratified random subsample of N configurations (at least one per block and "
+                        "design family; deterministic per --seed)")
+    p.add_argument("--seed", type=_seed, default=0, metavar="S", help="seed of --sample (default 0)")
     p.add_argument("--dry-run", action="store_true",
                    help="expand and validate, print the configuration counts, run nothing")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -44,6 +60,12 @@ def cmd_sweep(args):
 
     spec = load_sweep(args.sweep_file, base=args.config)
     points = expand_sweep(spec, args.overrides)
+    if args.sample is not None:
+        from ..sweep.sample import sample_points, strata
+
+        n_all, n_strata = len(points), len(strata(points))
+        points = sample_points(points, args.sample, args.seed)
+        print(f"sample of {len(points)} out of {n_all} configurations ({n_strata} strata, seed {args.seed})")
     out = Path(args.out) if args.out else default_out_dir(spec)
     store = ResultStore(out)
     cached = sum(1 for p in points if store.is_done(p.config_hash))
