@@ -6,6 +6,7 @@ columns from real resolved configs, wait and strength values from a simple
 formula) written as Parquet parts, so no simulation runs.
 """
 
+import json
 import math
 import re
 from pathlib import Path
@@ -165,15 +166,20 @@ def test_autocorrelation_tables_by_hand():
 FIGURES_FULL = [
     "ground_wait_vs_budget", "ground_wait_vs_theta", "ground_strength_vs_theta",
     "constellation_wait_vs_budget", "constellation_wait_vs_theta", "constellation_strength_vs_theta",
-    "service_wait_vs_budget", "service_wait_vs_terminals", "service_wait_vs_theta_satellites",
+    "constellation_wait_vs_theta_fine", "service_wait_vs_budget", "service_wait_vs_terminals", "service_wait_vs_theta_satellites",
     "service_wait_vs_theta_terminals", "service_strength_vs_theta", "service_wait_vs_T",
     "secondary_wait_vs_budget", "secondary_vs_planes_altitude", "secondary_vs_planes_spp",
     "lattice_station_count", "lattice_density", "lattice_station_map",
 ]
 
 
-def synthetic_results(root, keep=lambda o: True):
-    """Parquet parts of a synthetic sweep: real config columns, formula-made values."""
+def synthetic_results(root, keep=lambda o: True, reduced_cities=None):
+    """Parquet parts of a synthetic sweep: real config columns, formula-made values.
+
+    Single-shell configurations at 550 km strand Stockholm and Helsinki (the
+    ``stranded.*`` columns); ``reduced_cities`` (a CSV path) adds the ADS/SS
+    pairs at alpha 0.8, MPC T = 7 once more with that city list.
+    """
     grid = []
     for alpha in (-1.0, 0.0, 0.8):
         for fpol in (0.0, 0.1):
@@ -182,27 +188,37 @@ def synthetic_results(root, keep=lambda o: True):
                     for P in (30, 120, 240):
                         for S in (10, 21):
                             grid.append(dict(alpha=alpha, fpol=fpol, policy=policy, T=T, h=h, P=P, S=S))
+    if reduced_cities is not None:
+        grid += [dict(g, cities=str(reduced_cities)) for g in grid
+                 if g["alpha"] == 0.8 and g["policy"] == "mpc" and g["T"] == 7]
     waits, series = [], []
     for o in grid:
         if not keep(o):
             continue
+        extra = [f"traffic.cities={o['cities']}"] if "cities" in o else []
         cfg = load_config(None, [
             "time.horizon_s=600", "analysis.windows_s=[1, 10, 60, 600]", "ground.land=none",
             "ground.d_eq_km=1500", "ground.row_spacing_deg=10",
             f"ground.alpha={o['alpha']}", f"constellation.polar_fraction={o['fpol']}",
             f"service.policy={o['policy']}", f"service.terminals={o['T']}",
             f"constellation.altitude_km={o['h']}", f"constellation.planes={o['P']}",
-            f"constellation.sats_per_plane={o['S']}"])
+            f"constellation.sats_per_plane={o['S']}"] + extra)
+        stranded = ["Stockholm", "Helsinki"] if o["fpol"] == 0 and o["h"] == 550.0 and "cities" not in o else []
         n = o["P"] * o["S"]
         row = flatten_config(cfg)
         row.update({"config_hash": config_hash(cfg), "n_satellites": n, "n_terminals": n * o["T"],
                     "n_stations": 100, "n_cities": 120, "n_epochs": 600, "step_s": 1.0,
                     "series.S.mean": 1e8 / o["h"] ** 2, "series.S.tau_int": 17.0, "series.S.n_eff": 17.6,
-                    "series.lcc_frac.tau_int": 18.0, "series.lcc_frac.n_eff": 16.7})
+                    "series.lcc_frac.tau_int": 18.0, "series.lcc_frac.n_eff": 16.7,
+                    "series.S.se": 1e6 / o["h"] ** 2,
+                    "stranded.never_in_majority": json.dumps(stranded),
+                    "stranded.stations": json.dumps([876] if stranded else [])})
         series.append(row)
-        for theta in (0.5, 0.8, 1.0):
+        for theta in (0.5, 0.8, 0.9, 0.95, 1.0):
             w = dict(row)
             wait = 3e5 * theta / (n * o["T"] * (2 + o["alpha"]) * (1 + 5 * o["fpol"])) - 1.0
+            if stranded and theta == 1.0:
+                wait = math.nan  # the stranded cities keep theta = 1 out of reach
             w.update({"criterion": "city", "threshold": theta, "window_s": 1.0,
                       "forward_wait.mean_s": max(wait, 0.0) if n * o["T"] > 1500 else math.nan,
                       "down_runs.count": 12, "down_runs.tau_int": 0.5, "down_runs.n_eff": 12.0,
@@ -253,6 +269,16 @@ def test_report_from_synthetic_results_writes_every_figure(tmp_path, coarse_land
     assert "sweep sweep" in caption and "horizon 600 s" in caption and "36 configurations" in caption
     assert f"{n} configurations with results" in md
     assert (out / "data" / "autocorr_waits.csv").is_file() and "| 0.5 | " in md
+    # Stranded cities per family: the single shell strands Stockholm and Helsinki in its 550 km half.
+    stranded = pd.read_csv(out / "data" / "stranded_cities.csv")
+    ss = stranded[stranded["family"] == "SS (f_polar = 0)"].iloc[0]
+    assert ss["configs"] == 108 and ss["with stranded"] == "54 (50%)"
+    assert ss["cities"] == "Helsinki 54/108, Stockholm 54/108" and ss["stations"] == "876"
+    assert stranded[stranded["family"] == "ADS (f_polar > 0)"].iloc[0]["cities"] == "none"
+    # the fine-threshold ADS-vs-SS figure and the grid of every comparison
+    fine = pd.read_csv(out / "data" / "constellation_wait_vs_theta_fine.csv")
+    assert sorted(set(fine["threshold"])) == [0.9, 0.95, 1.0]
+    assert "Shared grid" in md and "shared grid: altitude {550, 1200} km" in md
 
     # The CSV holds the plotted numbers: the anisotropic envelope at theta = 1 and N_sat <= 5040
     # is the largest-budget configuration (wait ~ 1/(N_sat T (2 + alpha)) in the synthetic model).
@@ -260,6 +286,30 @@ def test_report_from_synthetic_results_writes_every_figure(tmp_path, coarse_land
     row = env[(env["family"] == "anisotropic (alpha > 0)") & np.isclose(env["threshold"], 1.0)
               & np.isclose(env["budget"], 5040)]
     assert row["wait_s"].iloc[0] == pytest.approx(3e5 / (5040 * 7 * 2.8 * 1.5) - 1.0, rel=1e-12)
+
+
+def test_fine_ads_figure_compares_city_lists_and_main_figures_keep_the_main_list(tmp_path, coarse_land):
+    src = Path(load_config()["traffic"]["cities_path"])
+    lines = src.read_text().splitlines()
+    reduced = tmp_path / "cities_without_nordic.csv"
+    reduced.write_text("\n".join(l for l in lines if not l.startswith(("Stockholm,", "Helsinki,"))) + "\n")
+    root = tmp_path / "sweep"
+    synthetic_results(root, keep=lambda o: o["alpha"] == 0.8 and o["policy"] == "mpc" and o["T"] == 7,
+                      reduced_cities=reduced)
+    opts = ReportOptions(snap_alphas=(), station_map=False, dpi=40)
+    md = write_report(root, tmp_path / "report", opts).read_text()
+    fine = pd.read_csv(tmp_path / "report" / "data" / "constellation_wait_vs_theta_fine.csv")
+    assert sorted(set(fine["family"])) == ["ADS (f_polar > 0), all cities", "ADS (f_polar > 0), without Helsinki, Stockholm",
+                                          "SS (f_polar = 0), all cities", "SS (f_polar = 0), without Helsinki, Stockholm"]
+    # without the two cities the single shell reaches theta = 1 within 1500 satellites; with them it never does
+    at = fine[np.isclose(fine["threshold"], 1.0) & np.isclose(fine["budget"], 1500)].set_index("family")["wait_s"]
+    assert math.isfinite(at["SS (f_polar = 0), without Helsinki, Stockholm"])
+    caption = next(line for line in md.splitlines() if "fine steps" in line)
+    assert "leaves out Helsinki, Stockholm" in caption and "Helsinki (6 of 12)" in caption
+    # the main ADS-vs-SS envelopes use only the main city list: 2 shells x 2 altitudes x 3 x 2 = 24 configurations
+    main = next(line for line in md.splitlines() if line.startswith("Figure") and "ADS vs SS: minimum mean forward "
+                "wait at theta" in line)
+    assert "24 configurations" in main
 
 
 def test_report_says_what_is_missing_instead_of_crashing(tmp_path):

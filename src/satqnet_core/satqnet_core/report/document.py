@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import DEFAULTS
 from ..sweep import read_results
 from .envelopes import select_waits
 from .sections import (
@@ -16,6 +17,7 @@ from .sections import (
     _section_overview,
     _section_secondary,
     _section_service,
+    _section_stranded,
 )
 
 __all__ = ["ReportOptions", "write_report"]
@@ -62,6 +64,11 @@ class ReportOptions:
         computes (the first snapped build of an exponent loads the land
         mask, ~1 GB and seconds; later ones hit the disk cache); empty: only
         the counts found in the results.
+    fine_theta_min : float
+        Lowest threshold of the fine-step ADS-vs-SS figure (theta in
+        [fine_theta_min, 1]).
+    stranded_top : int
+        Cities named per family in the stranded-city table.
     dpi : int
         Resolution of the PNG figures.
     """
@@ -82,6 +89,8 @@ class ReportOptions:
     altitude_ref_km: float = 1200.0
     station_map: bool = True
     snap_alphas: tuple = (-1.0, -0.5, 0.0, 0.25, 0.5, 0.8, 1.0, 1.25, 1.5, 2.0)
+    fine_theta_min: float = 0.9
+    stranded_top: int = 5
     dpi: int = 110
 
 
@@ -157,9 +166,12 @@ class _Doc:
 class _Context:
     """What every figure's caption states: the sweep, horizon and configuration count."""
 
-    def __init__(self, name, options):
+    def __init__(self, name, options, main_cities=None, all_cities_base=None):
         self.name = name
         self.options = options
+        # the city list of the main figures (the most common one) and every row at all city lists
+        self.main_cities = main_cities
+        self.all_cities_base = all_cities_base
 
     def line(self, df, extra=""):
         n = int(df["config_hash"].nunique()) if not df.empty else 0
@@ -198,17 +210,31 @@ def write_report(results, out_dir, options=None):
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "data").mkdir(parents=True, exist_ok=True)
     name = res.get("manifest", {}).get("name") or (Path(results).name if not isinstance(results, dict) else "sweep")
-    ctx = _Context(name, options)
+    waits, series = res["waits"], res["series"]
+    base_all = select_waits(waits, options.criterion, options.window_s)
+    main_cities = None
+    if not series.empty and "traffic.cities" in series:
+        # the shipped city list when present, else the most common one
+        lists = series["traffic.cities"].astype(str).value_counts().sort_index()
+        default = str(DEFAULTS["traffic"]["cities"])
+        main_cities = default if default in lists.index else str(
+            lists.sort_values(ascending=False, kind="mergesort").index[0])
+    ctx = _Context(name, options, main_cities, base_all)
     doc = _Doc(out)
     doc.h(1, f"satqnet sweep report: {name}")
     _section_overview(doc, ctx, res)
-    waits, series = res["waits"], res["series"]
-    base = select_waits(waits, options.criterion, options.window_s)
+    base = base_all
+    if main_cities is not None and not base.empty and "traffic.cities" in base:
+        base = base[base["traffic.cities"].astype(str) == main_cities]
+        if len(base) < len(base_all):
+            doc.p(f"Every figure uses the city list {main_cities} (the shipped one, else the most common) except the "
+                  "fine-threshold ADS-vs-SS figure, which compares the city lists.")
     if not waits.empty and base.empty:
         doc.missing(f"no {options.criterion} waits at W = {options.window_s:g} s in the results "
                     f"(windows present: {sorted(set(waits['window_s']))}).")
     _section_ground(doc, ctx, base)
     _section_constellation(doc, ctx, base)
+    _section_stranded(doc, ctx, series)
     _section_service(doc, ctx, base)
     _section_secondary(doc, ctx, base)
     _section_lattice(doc, ctx, series)

@@ -34,6 +34,9 @@ __all__ = [
 
 WAIT_COL = "forward_wait.mean_s"
 STRENGTH_COL = "series.S.mean"
+# Standard errors carried to the envelopes (NaN where the results have none).
+WAIT_SE_COL = "forward_wait.se_s"
+STRENGTH_SE_COL = "series.S.se"
 ALPHA_FAMILIES = ("longitudinal (alpha = -1)", "uniform (alpha = 0)", "anisotropic (alpha > 0)")
 SHELL_FAMILIES = ("ADS (f_polar > 0)", "SS (f_polar = 0)")
 SERVICE_FAMILIES = ("BPC (T = 2)", "MPC (T = 3..7)")
@@ -68,6 +71,8 @@ def _budget_rows(df, budget_col):
         "budget": np.asarray(df[budget_col], dtype=np.float64),
         "wait_s": effective_wait_s(df),
         "strength": np.asarray(df[STRENGTH_COL], dtype=np.float64) if STRENGTH_COL in df else np.nan,
+        "wait_se_s": np.asarray(df[WAIT_SE_COL], dtype=np.float64) if WAIT_SE_COL in df else np.nan,
+        "strength_se": np.asarray(df[STRENGTH_SE_COL], dtype=np.float64) if STRENGTH_SE_COL in df else np.nan,
         "config_hash": np.asarray(df["config_hash"]),
     })
 
@@ -96,8 +101,10 @@ def budget_envelope(df, budget_col="n_satellites", budgets=None):
     pandas.DataFrame
         ``budget``, ``wait_s`` (min over budget <= B; +inf when every such
         configuration never connects; NaN when there is none),
-        ``n_configs`` (configurations within B) and ``config_hash`` of the
-        minimiser (ties: smaller budget, then hash).
+        ``n_configs`` (configurations within B), ``config_hash`` of the
+        minimiser (ties: smaller budget, then hash) and its standard error
+        ``wait_se_s`` (column ``forward_wait.se_s`` when the results carry
+        it, else NaN).
 
     Notes
     -----
@@ -108,12 +115,13 @@ def budget_envelope(df, budget_col="n_satellites", budgets=None):
     for b in _budgets(df, budget_col, budgets):
         sub = rows[rows["budget"] <= b]
         if sub.empty:
-            out.append({"budget": b, "wait_s": math.nan, "n_configs": 0, "config_hash": None})
+            out.append({"budget": b, "wait_s": math.nan, "n_configs": 0, "config_hash": None,
+                        "wait_se_s": math.nan})
             continue
         best = sub.iloc[0]
         out.append({"budget": b, "wait_s": float(best["wait_s"]), "n_configs": int(len(sub)),
-                    "config_hash": best["config_hash"]})
-    return pd.DataFrame(out, columns=["budget", "wait_s", "n_configs", "config_hash"])
+                    "config_hash": best["config_hash"], "wait_se_s": float(best["wait_se_s"])})
+    return pd.DataFrame(out, columns=["budget", "wait_s", "n_configs", "config_hash", "wait_se_s"])
 
 
 def latency_conditioned_strength(df, budget_col="n_satellites", budgets=None, w_max_s=1.0):
@@ -138,7 +146,9 @@ def latency_conditioned_strength(df, budget_col="n_satellites", budgets=None, w_
     pandas.DataFrame
         ``budget``, ``strength`` (max S, ebit/s, over qualifying
         configurations with budget <= B; NaN when none qualifies),
-        ``n_configs``, ``n_feasible`` and ``config_hash`` of the maximiser.
+        ``n_configs``, ``n_feasible``, ``config_hash`` of the maximiser and
+        ``strength_se``, its autocorrelation-corrected standard error
+        (``series.S.se``; the +-1 SE band of the figures).
     """
     rows = _budget_rows(df, budget_col)
     rows = rows.sort_values(["strength", "budget", "config_hash"], ascending=[False, True, True], kind="mergesort")
@@ -148,12 +158,14 @@ def latency_conditioned_strength(df, budget_col="n_satellites", budgets=None, w_
         feas = sub[(sub["wait_s"] <= w_max_s) & np.isfinite(sub["strength"])]
         if feas.empty:
             out.append({"budget": b, "strength": math.nan, "n_configs": int(len(sub)), "n_feasible": 0,
-                        "config_hash": None})
+                        "config_hash": None, "strength_se": math.nan})
             continue
         best = feas.iloc[0]
         out.append({"budget": b, "strength": float(best["strength"]), "n_configs": int(len(sub)),
-                    "n_feasible": int(len(feas)), "config_hash": best["config_hash"]})
-    return pd.DataFrame(out, columns=["budget", "strength", "n_configs", "n_feasible", "config_hash"])
+                    "n_feasible": int(len(feas)), "config_hash": best["config_hash"],
+                    "strength_se": float(best["strength_se"])})
+    return pd.DataFrame(out, columns=["budget", "strength", "n_configs", "n_feasible", "config_hash",
+                                      "strength_se"])
 
 
 def select_waits(waits, criterion="city", window_s=1.0, threshold=None):
@@ -236,10 +248,11 @@ def _best_per(df, group_cols, kind, w_max_s):
             ok = (w <= w_max_s) & np.isfinite(s)
             if ok.any():
                 i = int(np.flatnonzero(ok)[np.argmax(s[ok])])
+                se = float(sub[STRENGTH_SE_COL].iloc[i]) if STRENGTH_SE_COL in sub else math.nan
                 rec.update({"strength": float(s[i]), "n_feasible": int(ok.sum()),
-                            "config_hash": sub["config_hash"].iloc[i]})
+                            "config_hash": sub["config_hash"].iloc[i], "strength_se": se})
             else:
-                rec.update({"strength": math.nan, "n_feasible": 0, "config_hash": None})
+                rec.update({"strength": math.nan, "n_feasible": 0, "config_hash": None, "strength_se": math.nan})
         rows.append(rec)
     return pd.DataFrame(rows)
 

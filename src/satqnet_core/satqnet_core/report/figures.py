@@ -48,19 +48,40 @@ def _wait_axis(ax, waits_s):
     ax.grid(alpha=0.3, which="both")
 
 
-def _plot_curve(ax, x, y, label, color, steps=False):
-    """Finite points as a line; +inf as triangles on the panel's top edge."""
+_MARKERS = ("o", "s", "D", "v", "P", "X", "<", ">", "h", "*")
+_LINESTYLES = ("-", "--", "-.", ":")
+
+
+def _style(i):
+    """Marker and line style of the i-th series of a panel (so series differ beyond colour)."""
+    return _MARKERS[i % len(_MARKERS)], _LINESTYLES[(i // 2) % len(_LINESTYLES)] if i else "-"
+
+
+def _plot_curve(ax, x, y, label, color, steps=False, i=0, se=None):
+    """Finite points as a line (+-1 SE band when ``se`` is given); +inf as triangles on the top edge.
+
+    ``i`` picks the series' marker and line style (:func:`_style`).
+    """
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
+    marker, ls = _style(i)
     fin = np.isfinite(y)
     if fin.any():
-        ax.plot(x[fin], y[fin], marker="o", ms=3.5, lw=1.3, color=color, label=label,
+        ax.plot(x[fin], y[fin], marker=marker, ms=3.5, lw=1.3, ls=ls, color=color, label=label,
                 drawstyle="steps-post" if steps else "default")
+        if se is not None:
+            e = np.asarray(se, dtype=np.float64)
+            ok = fin & np.isfinite(e)
+            if ok.any():
+                ax.fill_between(x[ok], (y - e)[ok], (y + e)[ok], color=color, alpha=0.18, lw=0,
+                                step="post" if steps else None)
+                ax._satqnet_se = True
     inf = np.isposinf(y)
     if inf.any():
         ax.scatter(x[inf], np.full(inf.sum(), 0.97), marker="^", s=22, color=color,
                    transform=ax.get_xaxis_transform(), clip_on=False,
                    label=None if fin.any() else f"{label} (never)")
+        ax._satqnet_never = True
         # Axes-fraction y: the x data limits must be told about these points.
         ax.update_datalim(np.column_stack([x[inf], np.zeros(inf.sum())]), updatey=False)
         ax.autoscale_view(scaley=False)
@@ -83,12 +104,24 @@ def _finish(ctx, fig, path, context):
 
 
 def _legend(axes):
-    """One legend, on the first panel, with every curve of every panel."""
+    """One legend, on the first panel, with every curve of every panel.
+
+    It also explains the "never" triangles and the +-1 SE bands when any
+    panel shows them.
+    """
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     axes = list(np.atleast_1d(axes).ravel())
     seen = {}
     for ax in axes:
         for handle, label in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(label, handle)
+    if any(getattr(ax, "_satqnet_never", False) for ax in axes):
+        seen["never reaches theta (triangle on the top edge)"] = Line2D(
+            [], [], ls="none", marker="^", color="0.35", ms=5)
+    if any(getattr(ax, "_satqnet_se", False) for ax in axes):
+        seen["+-1 SE of the plotted configuration"] = Patch(color="0.5", alpha=0.25)
     if seen:
         axes[0].legend(list(seen.values()), list(seen), fontsize=7, loc="best")
 
@@ -111,7 +144,8 @@ def _theta_panels(doc, ctx, df, fam_col, families, budget_col, budgets, kind, na
             if t.empty or t["n_configs"].max() == 0:
                 continue
             t = t.sort_values("threshold")
-            _plot_curve(ax, t["threshold"], t[value], fam, _color(fam, i))
+            se = t["strength_se"] if kind != "wait" and "strength_se" in t else None
+            _plot_curve(ax, t["threshold"], t[value], fam, _color(fam, i), i=i, se=se)
         ax.set_title(f"{budget_label} <= {_fmt_budget(b)}", fontsize=9)
         ax.set_xlabel("connectivity threshold theta")
         if kind == "wait":
@@ -142,7 +176,8 @@ def _budget_panels(doc, ctx, df, fam_col, families, budget_col, thresholds, name
                 continue
             t = t.sort_values("budget")
             color = _color(fam, i)
-            _plot_curve(ax, t["budget"], t["wait_s"], fam, color, steps=True)
+            _plot_curve(ax, t["budget"], t["wait_s"], fam, color, steps=True, i=i,
+                        se=t["wait_se_s"] if "wait_se_s" in t else None)
             fin = t[np.isfinite(t["wait_s"])]
             if mark_first and not fin.empty:
                 ax.axvline(fin["budget"].iloc[0], color=color, ls=":", lw=0.9)
@@ -168,15 +203,16 @@ def _vs_planes(doc, ctx, df, curve_col, curves, label, color, ths, name, caption
     strength = _best_per(df, [curve_col, "constellation.planes", "threshold"], "strength", o.w_max_s)
     fig, axes = plt.subplots(2, len(ths), figsize=(4.4 * len(ths), 6.4), squeeze=False)
     for c, th in enumerate(ths):
-        for v in curves:
+        for i, v in enumerate(curves):
             tw = wait[np.isclose(wait[curve_col].astype(float), v) & np.isclose(wait["threshold"], th)]
             ts = strength[np.isclose(strength[curve_col].astype(float), v) & np.isclose(strength["threshold"], th)]
             if not tw.empty:
                 tw = tw.sort_values("constellation.planes")
-                _plot_curve(axes[0][c], tw["constellation.planes"], tw["wait_s"], label(v), color(v))
+                _plot_curve(axes[0][c], tw["constellation.planes"], tw["wait_s"], label(v), color(v), i=i)
             if not ts.empty:
                 ts = ts.sort_values("constellation.planes")
-                _plot_curve(axes[1][c], ts["constellation.planes"], ts["strength"], label(v), color(v))
+                _plot_curve(axes[1][c], ts["constellation.planes"], ts["strength"], label(v), color(v), i=i,
+                            se=ts["strength_se"] if "strength_se" in ts else None)
         axes[0][c].set_title(f"theta = {th:g}", fontsize=9)
         axes[0][c].set_ylabel("minimum mean forward wait (s)")
         _wait_axis(axes[0][c], wait[np.isclose(wait["threshold"], th)]["wait_s"])

@@ -145,6 +145,116 @@ def _section_constellation(doc, ctx, base):
     doc.fig("constellation_strength_vs_theta",
             f"ADS vs SS: latency-conditioned strength (W_max = {o.w_max_s:g} s) vs threshold at satellite budgets "
             f"<= {', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel, grid) + ".")
+    _constellation_fine(doc, ctx, ctx.all_cities_base)
+
+
+def _city_list_label(path_value, cities_path, main_names):
+    """'all cities' for the main city list, else the cities it leaves out."""
+    try:
+        names = set(load_cities(cities_path).name.tolist()) if cities_path else None
+    except Exception:  # a results set from another machine: the file may be absent
+        names = None
+    if names is None:
+        return f"cities {Path(str(path_value)).name}"
+    if main_names is None or names == main_names:
+        return "all cities"
+    gone = sorted(main_names - names)
+    return "without " + ", ".join(gone) if gone else f"cities {Path(str(path_value)).name}"
+
+
+def _constellation_fine(doc, ctx, base_all):
+    """ADS vs SS at theta 0.90-1.00 in fine steps, per city list (with / without the stranded cities)."""
+    o = ctx.options
+    if base_all is None or base_all.empty:
+        return
+    sel = base_all[(base_all["service.policy"] == "mpc") & _eq(base_all, "service.terminals", o.ref_terminals)
+                   & (np.asarray(base_all["ground.alpha"], dtype=float) > 0)
+                   & (np.asarray(base_all["threshold"], dtype=float) >= o.fine_theta_min - 1e-9)]
+    sel = _with_family(sel, "shell", shell_family, "constellation.polar_fraction")
+    if sel.empty or sel["threshold"].nunique() < 3 or sel["shell"].nunique() < 2:
+        doc.missing(f"the ADS-vs-SS figure at fine thresholds needs >= 3 thresholds in [{o.fine_theta_min:g}, 1] "
+                    "for both shells (sweep analysis.thresholds, e.g. 0.90, 0.91, ..., 1.00).")
+        return
+    paths = sel["traffic.cities"].astype(str) if "traffic.cities" in sel else pd.Series("default", index=sel.index)
+    full = sel["traffic.cities_path"].astype(str) if "traffic.cities_path" in sel else paths
+    main = ctx.main_cities
+    main_path = full[paths == main].iloc[0] if (paths == main).any() else None
+    try:
+        main_names = set(load_cities(main_path).name.tolist()) if main_path else None
+    except Exception:
+        main_names = None
+    labels = {v: _city_list_label(v, full[paths == v].iloc[0], main_names) for v in sorted(set(paths))}
+    sel = sel.assign(family=[f"{sh}, {labels[c]}" for sh, c in zip(sel["shell"], paths)])
+    fams = sorted(set(sel["family"]), key=lambda f: (not f.endswith("all cities"), f))
+    sel, grid = _shared(doc, sel, fams, ("constellation.polar_fraction",))
+    if sel.empty:
+        return
+    table = _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.ads_budgets), "wait",
+                          "constellation_wait_vs_theta_fine", "ADS vs SS near full connectivity",
+                          "minimum mean forward wait (s)", "N_sat", grid=grid)
+    ss_main = sel[(sel["shell"] == SHELL_FAMILIES[1])
+                  & ((sel["traffic.cities"].astype(str) == main) if "traffic.cities" in sel else True)]
+    drivers = _stranded_names(ss_main) if "stranded.never_in_majority" in sel else []
+    removed = sorted({lab[len("without "):] for lab in labels.values() if lab.startswith("without ")})
+    why = []
+    if removed:
+        why.append(f"the reduced city list leaves out {'; '.join(removed)}")
+    if drivers:
+        why.append("cities never in the majority component in the single-shell configurations: "
+                   + ", ".join(f"{n} ({k} of {m})" for n, k, m in drivers[:6]))
+    doc.fig("constellation_wait_vs_theta_fine",
+            f"ADS vs SS: minimum mean forward wait vs threshold in fine steps from {o.fine_theta_min:g} to 1, at "
+            f"satellite budgets {', '.join(_fmt_budget(b) for b in o.ads_budgets)}, per city list"
+            + (f" ({'; '.join(why)})" if why else "") + ". " + ctx.line(sel, grid) + ".")
+    return table
+
+
+def _stranded_names(series, col="stranded.never_in_majority"):
+    """(city, configurations where it is stranded, configurations) sorted by count, from a JSON column."""
+    per_cfg = series.drop_duplicates("config_hash")
+    counts = {}
+    for text in per_cfg[col]:
+        for name in (json.loads(text) if isinstance(text, str) else []):
+            counts[name] = counts.get(name, 0) + 1
+    n = len(per_cfg)
+    return sorted(((c, k, n) for c, k in counts.items()), key=lambda t: (-t[1], t[0]))
+
+
+def _section_stranded(doc, ctx, series):
+    o = ctx.options
+    doc.h(2, "Stranded cities per design family")
+    col = "stranded.never_in_majority"
+    if series.empty or col not in series:
+        doc.missing("the results hold no stranded-city columns (summary.json `stranded`; the sweep store "
+                    "must record them as `stranded.*` in the series parts).")
+        return
+    ser = series[series["traffic.cities"].astype(str) == ctx.main_cities] if "traffic.cities" in series else series
+    rows = []
+    kinds = (("lattice", alpha_family, ("ground.alpha",)),
+             ("shell", shell_family, ("constellation.polar_fraction",)),
+             ("service", service_family, ("service.policy", "service.terminals")))
+    for kind, fn, cols in kinds:
+        fam = _with_family(ser, "family", fn, *cols)
+        for f, sub in fam.groupby("family", sort=True):
+            names = _stranded_names(sub, col)
+            n = int(sub["config_hash"].nunique())
+            with_any = sum(1 for t in sub.drop_duplicates("config_hash")[col]
+                           if isinstance(t, str) and json.loads(t))
+            stations = set()
+            if "stranded.stations" in sub:
+                for t in sub["stranded.stations"]:
+                    stations.update(json.loads(t) if isinstance(t, str) else [])
+            rows.append([kind, f, n, f"{with_any} ({with_any / n:.0%})" if n else "-",
+                         ", ".join(f"{c} {k}/{m}" for c, k, m in names[:o.stranded_top]) or "none",
+                         ", ".join(str(x) for x in sorted(stations)[:12]) or "-"])
+    pd.DataFrame(rows, columns=["kind", "family", "configs", "with stranded", "cities", "stations"]).to_csv(
+        doc.out / "data" / "stranded_cities.csv", index=False)
+    doc.table(["kind", "family", "configurations", "with a stranded city", "most often stranded (configs)",
+               "their stations"], rows,
+              caption="Cities never in the cities' majority component (W = dt; README, summary.json `stranded`) "
+                      "per design family: how many configurations strand at least one city (then theta = 1 is "
+                      "never met in any single epoch) and the cities most often stranded. "
+                      f"{ctx.line(ser)}. Numbers: data/stranded_cities.csv.")
 
 
 def _section_service(doc, ctx, base):
@@ -221,7 +331,7 @@ def _section_wait_vs_t(doc, ctx, base):
     for i, fam in enumerate(ALPHA_FAMILIES):
         t = table[table["family"] == fam].sort_values("service.terminals")
         if not t.empty:
-            _plot_curve(ax, t["service.terminals"], t["wait_s"], fam, _color(fam, i))
+            _plot_curve(ax, t["service.terminals"], t["wait_s"], fam, _color(fam, i), i=i)
     ax.set_xlabel("terminals per satellite T")
     ax.xaxis.set_major_locator(_plt().MaxNLocator(integer=True))
     ax.set_ylabel("minimum mean forward wait (s)")
@@ -253,10 +363,10 @@ def _section_secondary(doc, ctx, base):
         doc.missing(f"none of the thresholds {list(o.thresholds)} is in the results.")
         return
     alts = sorted(set(sel["constellation.altitude_km"].astype(float)))
-    cmap = plt.get_cmap("coolwarm")
 
     def alt_color(h):
-        return cmap((h - alts[0]) / max(alts[-1] - alts[0], 1e-9))
+        # discrete colours (with _plot_curve's marker/line cycle): neighbouring altitudes stay apart
+        return f"C{alts.index(h) % 10}"
 
     # (a) wait vs budget per altitude, panels by plane count and theta.
     planes = [p for p in o.planes_panels if _eq(sel, "constellation.planes", p).any()]
@@ -278,7 +388,8 @@ def _section_secondary(doc, ctx, base):
                 for h in alts:
                     t = env[np.isclose(env["constellation.altitude_km"], h) & np.isclose(env["threshold"], th)]
                     if not t.empty:
-                        _plot_curve(ax, t["budget"], t["wait_s"], f"{h:g} km", alt_color(h), steps=True)
+                        _plot_curve(ax, t["budget"], t["wait_s"], f"{h:g} km", alt_color(h), steps=True,
+                                    i=alts.index(h))
                 ax.set_title(f"{P} planes, theta = {th:g}", fontsize=9)
                 ax.set_xlabel("satellite budget N_sat")
                 ax.set_ylabel("minimum mean forward wait (s)")
@@ -309,10 +420,8 @@ def _section_secondary(doc, ctx, base):
     sh = sel[_eq(sel, "constellation.altitude_km", o.altitude_ref_km)]
     spps = sorted(set(sh["constellation.sats_per_plane"].astype(int))) if not sh.empty else []
     sh = shared_grid(sh, "constellation.sats_per_plane", spps, ("constellation.sats_per_plane",))
-    cm2 = plt.get_cmap("viridis")
-
     def spp_color(s):
-        return cm2((s - spps[0]) / max(spps[-1] - spps[0], 1e-9) * 0.9) if spps else "k"
+        return f"C{spps.index(int(s)) % 10}" if spps else "k"
 
     _vs_planes(doc, ctx, sh, "constellation.sats_per_plane", spps, lambda s: f"S = {int(s)}", spp_color, ths,
                "secondary_vs_planes_spp",
@@ -490,6 +599,9 @@ def _section_overview(doc, ctx, res):
         doc.p(f"Horizons: {', '.join(f'{h:g} s' for h in hz)}; satellite budgets {sats.min()}-{sats.max()}; "
               f"thresholds: {', '.join(f'{t:g}' for t in sorted(set(waits['threshold'])))}; "
               f"windows: {', '.join(f'{w:g} s' for w in sorted(set(waits['window_s'])))}." if not waits.empty else "")
+        doc.p(f"Swept values (from the results, every block together): {grid_text(series)[6:]}; "
+              f"N_sat {sats.min()}-{sats.max()}. Blocks need not share these values: each family comparison "
+              "below keeps only the grid points all its families ran (shared grid) and says which.")
     doc.p(f"Figures use the {o.criterion} criterion (city-pair fraction) with window W = {o.window_s:g} s unless "
           f"stated; latency-conditioned strength uses W_max = {o.w_max_s:g} s. Wait = mean forward wait "
           "(MODEL.md s8); budget envelope = minimum over configurations within the budget (MODEL.md s10). A "
