@@ -366,14 +366,23 @@ def test_presets_load_and_paper_lite_covers_every_report_family():
     assert paper.base_path.name == "baseline.yaml"
     lite = load_sweep("paper-lite")
     points = expand_sweep(lite)
-    assert len(points) == 538
+    assert len(points) == 654
     cfgs = [p.cfg for p in points]
     assert {c["time"]["horizon_s"] for c in cfgs} == {3600.0}
     assert {c["ground"]["alpha"] for c in cfgs} >= {-1.0, 0.0, 0.8}
     assert {(c["service"]["policy"], c["service"]["terminals"]) for c in cfgs} == {
-        ("bpc", 2), ("mpc", 3), ("mpc", 5), ("mpc", 7)}
+        ("bpc", 2), ("mpc", 3), ("mpc", 4), ("mpc", 5), ("mpc", 6), ("mpc", 7)}
     assert {c["constellation"]["polar_fraction"] for c in cfgs} == {0.0, 0.05, 0.1, 0.15}
-    assert {c["constellation"]["altitude_km"] for c in cfgs} == {550.0, 900.0, 1200.0, 1400.0}
-    assert max(p.n_satellites for p in points) == 5040
+    assert {c["constellation"]["altitude_km"] for c in cfgs} == {500.0, 550.0, 700.0, 900.0, 1200.0, 1400.0}
+    assert max(p.n_satellites for p in points) == 4800
+    # S = 40 and 60 at low altitude within 5000 satellites (e.g. 120 x 40 at 550 km)
+    assert {(c["constellation"]["planes"], c["constellation"]["sats_per_plane"]) for c in cfgs
+            if c["constellation"]["altitude_km"] <= 700} >= {(120, 40), (60, 60)}
     assert all(p.n_satellites * p.cfg["service"]["terminals"] <= 15000 for p in points
                if "service" in p.blocks)
+    # one constellation grid for every block: each family runs the same (altitude, planes, S) points
+    def grid(block):
+        return {(p.cfg["constellation"]["altitude_km"], p.cfg["constellation"]["planes"],
+                 p.cfg["constellation"]["sats_per_plane"]) for p in points if block in p.blocks}
+    assert grid("ground") == grid("constellation") == grid("constellation-no-876")
+    assert len(grid("ground")) == 26
