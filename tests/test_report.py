@@ -166,7 +166,8 @@ def test_autocorrelation_tables_by_hand():
 FIGURES_FULL = [
     "ground_wait_vs_budget", "ground_wait_vs_theta", "ground_strength_vs_theta",
     "constellation_wait_vs_budget", "constellation_wait_vs_theta", "constellation_strength_vs_theta",
-    "constellation_wait_vs_theta_fine", "service_wait_vs_budget", "service_wait_vs_terminals", "service_wait_vs_theta_satellites",
+    "constellation_wait_vs_theta_fine",
+    "service_wait_vs_budget", "service_wait_vs_terminals", "service_wait_vs_theta_satellites",
     "service_wait_vs_theta_terminals", "service_strength_vs_theta", "service_wait_vs_T",
     "secondary_wait_vs_budget", "secondary_vs_planes_altitude", "secondary_vs_planes_spp",
     "lattice_station_count", "lattice_density", "lattice_station_map",
@@ -299,13 +300,15 @@ def test_fine_ads_figure_compares_city_lists_and_main_figures_keep_the_main_list
     opts = ReportOptions(snap_alphas=(), station_map=False, dpi=40)
     md = write_report(root, tmp_path / "report", opts).read_text()
     fine = pd.read_csv(tmp_path / "report" / "data" / "constellation_wait_vs_theta_fine.csv")
-    assert sorted(set(fine["family"])) == ["ADS (f_polar > 0), all cities", "ADS (f_polar > 0), without Helsinki, Stockholm",
-                                          "SS (f_polar = 0), all cities", "SS (f_polar = 0), without Helsinki, Stockholm"]
+    assert sorted(set(fine["family"])) == [
+        "ADS (f_polar > 0), all cities", "ADS (f_polar > 0), without Helsinki, Stockholm",
+        "SS (f_polar = 0), all cities", "SS (f_polar = 0), without Helsinki, Stockholm"]
     # without the two cities the single shell reaches theta = 1 within 1500 satellites; with them it never does
     at = fine[np.isclose(fine["threshold"], 1.0) & np.isclose(fine["budget"], 1500)].set_index("family")["wait_s"]
     assert math.isfinite(at["SS (f_polar = 0), without Helsinki, Stockholm"])
     caption = next(line for line in md.splitlines() if "fine steps" in line)
     assert "leaves out Helsinki, Stockholm" in caption and "Helsinki (6 of 12)" in caption
+    assert "at station(s) 876" in caption
     # the main ADS-vs-SS envelopes use only the main city list: 2 shells x 2 altitudes x 3 x 2 = 24 configurations
     main = next(line for line in md.splitlines() if line.startswith("Figure") and "ADS vs SS: minimum mean forward "
                 "wait at theta" in line)
@@ -334,3 +337,20 @@ def test_report_of_an_empty_sweep(tmp_path):
                       ReportOptions(snap_alphas=(), station_map=False, dpi=40))
     text = md.read_text()
     assert "0 configurations with results" in text and text.count("Not available") >= 4
+
+
+def test_legend_explains_never_markers_and_se_bands_and_series_differ_beyond_colour():
+    from satqnet_core.report.figures import _legend, _plot_curve, _plt
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2)
+    _plot_curve(axes[0], [1, 2, 3], [5.0, 2.0, math.inf], "A", "C0", i=0, se=[0.5, 0.2, math.nan])
+    _plot_curve(axes[0], [1, 2, 3], [6.0, 3.0, 1.0], "B", "C1", i=1)
+    _plot_curve(axes[1], [1, 2], [math.inf, math.inf], "C", "C2", i=2)  # never up anywhere
+    _legend(axes)
+    labels = [t.get_text() for t in axes[0].get_legend().get_texts()]
+    assert labels == ["A", "B", "C (never)", "never reaches theta (triangle on the top edge)",
+                      "+-1 SE of the plotted configuration"]
+    a, b = axes[0].lines[:2]
+    assert (a.get_marker(), a.get_linestyle()) != (b.get_marker(), b.get_linestyle())
+    plt.close(fig)

@@ -114,8 +114,16 @@ def graph(rclpy_context):
         g.close()
 
 
-def _without_timing(summary):
-    return {k: v for k, v in summary.items() if k != "timing"}
+def _same_summary(twin, batch):
+    """The twin's summary equals the batch one apart from ``timing``.
+
+    The stranded-city keys (``cities``, ``stranded``) need per-station counts
+    that the twin's trace does not carry yet (README, summary.json): they may
+    be absent from the twin's summary, and equal the batch's where present.
+    """
+    twin = {k: v for k, v in twin.items() if k != "timing"}
+    assert set(batch) - set(twin) <= {"cities", "stranded"}, set(batch) - set(twin)
+    return twin == {k: v for k, v in batch.items() if k in twin}
 
 
 def test_late_joiner_gets_ground_stations(rclpy_context, graph, batch):
@@ -224,7 +232,7 @@ def test_pause_step_and_reset(rclpy_context, graph, batch, tmp_path):
     assert g.call(pause, SetBool.Request(data=False)).success
     assert g.until(lambda: ctl.done.done())
     assert ctl.done.result() == 0
-    assert _without_timing(ctl.summary) == batch["summary"]
+    assert _same_summary(ctl.summary, batch["summary"])
     assert ctl.summary["timing"]["dropped_epochs"] == 0
     assert (tmp_path / "run" / "summary.json").is_file() and not (tmp_path / "run" / "INCOMPLETE").exists()
     names = [f"satqnet: /satqnet/{n}" for n in ("orbit_node", "link_service_node", "connectivity_node",
@@ -261,7 +269,7 @@ def test_external_clock_forecast_and_waits(rclpy_context, graph, batch, tmp_path
         clock.destroy_timer(timer)
     assert g.until(lambda: ctl.done.done())
     assert ctl.done.result() == 0
-    assert _without_timing(ctl.summary) == batch["summary"]
+    assert _same_summary(ctl.summary, batch["summary"])
     assert ctl.summary["timing"]["front_end"] == "twin/external"
 
     trace, dt = batch["trace"], batch["scenario"].step_s
@@ -340,7 +348,7 @@ def test_realtime_mode_paces_and_accounts_for_drops(rclpy_context, graph, batch,
     # 120 sim s at 60x take 2 wall s at least: the clock followed the wall, not the pipeline
     assert timing["wall_s"] >= (batch["scenario"].n_epochs - 1) / 60.0
     if timing["dropped_epochs"] == 0:  # the pipeline kept up: nothing differs from the batch
-        assert _without_timing(ctl.summary) == batch["summary"]
+        assert _same_summary(ctl.summary, batch["summary"])
     assert ctl.summary["n_epochs"] == batch["scenario"].n_epochs
 
 

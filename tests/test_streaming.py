@@ -149,6 +149,9 @@ def test_collector_rebuilds_the_trace_from_rows_in_any_order(batch):
     # the tracker saw every window in order: its state is the one at the last epoch
     assert (col.tracker.state()["k"] == scenario.n_epochs - 1).all()
     summary = RunResult.from_trace(scenario, got).summary
-    assert summary == RunResult.from_trace(scenario, batch["trace"]).summary
+    full = RunResult.from_trace(scenario, batch["trace"]).summary
+    # the collector's rows carry no per-station counts: every key but the stranded-city ones
+    assert summary == {k: v for k, v in full.items() if k not in ("cities", "stranded")}
+    assert got.station_use is None and "stranded" in full
     col.reset()
     assert col.n_metrics == 0 and not col.got_win.any() and (col.tracker.k == -1).all()

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import DEFAULTS, find_data_file
+from ..errors import ConfigError
 from ..ground import build_stations, lattice_points
 from ..plots import plot_station_map
 from ..traffic import load_cities, map_cities_to_stations
@@ -152,7 +153,7 @@ def _city_list_label(path_value, cities_path, main_names):
     """'all cities' for the main city list, else the cities it leaves out."""
     try:
         names = set(load_cities(cities_path).name.tolist()) if cities_path else None
-    except Exception:  # a results set from another machine: the file may be absent
+    except (OSError, ConfigError):  # a results set from another machine: the file may be absent
         names = None
     if names is None:
         return f"cities {Path(str(path_value)).name}"
@@ -181,7 +182,7 @@ def _constellation_fine(doc, ctx, base_all):
     main_path = full[paths == main].iloc[0] if (paths == main).any() else None
     try:
         main_names = set(load_cities(main_path).name.tolist()) if main_path else None
-    except Exception:
+    except (OSError, ConfigError):
         main_names = None
     labels = {v: _city_list_label(v, full[paths == v].iloc[0], main_names) for v in sorted(set(paths))}
     sel = sel.assign(family=[f"{sh}, {labels[c]}" for sh, c in zip(sel["shell"], paths)])
@@ -200,8 +201,12 @@ def _constellation_fine(doc, ctx, base_all):
     if removed:
         why.append(f"the reduced city list leaves out {'; '.join(removed)}")
     if drivers:
+        stations = set()
+        for t in ss_main.get("stranded.stations", []):
+            stations.update(json.loads(t) if isinstance(t, str) else [])
         why.append("cities never in the majority component in the single-shell configurations: "
-                   + ", ".join(f"{n} ({k} of {m})" for n, k, m in drivers[:6]))
+                   + ", ".join(f"{n} ({k} of {m})" for n, k, m in drivers[:6])
+                   + (f", at station(s) {', '.join(str(x) for x in sorted(stations))}" if stations else ""))
     doc.fig("constellation_wait_vs_theta_fine",
             f"ADS vs SS: minimum mean forward wait vs threshold in fine steps from {o.fine_theta_min:g} to 1, at "
             f"satellite budgets {', '.join(_fmt_budget(b) for b in o.ads_budgets)}, per city list"
