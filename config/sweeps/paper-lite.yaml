@@ -31,7 +31,7 @@ name: paper-lite
 description: >-
   Reduced paper sweep (1 h horizon, one shared grid: altitudes 550/1200 km,
   planes 30-240 x S 10-60 within 5000 satellites; T 2-7; alpha -1..1.2;
-  f_polar 0-0.15; 500-1400 km at the reference point; fine thresholds 0.9-1).
+  f_polar 0-0.15; 500-1400 km at the reference point; fine thresholds 0.9-1)
 base: baseline.yaml
 set:
   time.horizon_s: 3600
