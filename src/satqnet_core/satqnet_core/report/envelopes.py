@@ -26,13 +26,28 @@ __all__ = [
     "shell_family",
     "service_family",
     "autocorrelation_tables",
+    "GRID_KEYS",
+    "grid_columns",
+    "shared_grid",
+    "grid_text",
 ]
 
 WAIT_COL = "forward_wait.mean_s"
 STRENGTH_COL = "series.S.mean"
+# Standard errors carried to the envelopes (NaN where the results have none).
+WAIT_SE_COL = "forward_wait.se_s"
+STRENGTH_SE_COL = "series.S.se"
 ALPHA_FAMILIES = ("longitudinal (alpha = -1)", "uniform (alpha = 0)", "anisotropic (alpha > 0)")
 SHELL_FAMILIES = ("ADS (f_polar > 0)", "SS (f_polar = 0)")
 SERVICE_FAMILIES = ("BPC (T = 2)", "MPC (T = 3..7)")
+# Design keys that place a configuration on a sweep's grid (the shared-grid rule).
+GRID_KEYS = ("constellation.altitude_km", "constellation.planes", "constellation.sats_per_plane",
+             "constellation.polar_fraction", "ground.alpha", "service.policy", "service.terminals",
+             "time.horizon_s", "time.step_s")
+_GRID_LABELS = {"constellation.altitude_km": ("altitude", " km"), "constellation.planes": ("planes", ""),
+                "constellation.sats_per_plane": ("S", ""), "constellation.polar_fraction": ("f_polar", ""),
+                "ground.alpha": ("alpha", ""), "service.policy": ("policy", ""), "service.terminals": ("T", ""),
+                "time.horizon_s": ("horizon", " s"), "time.step_s": ("step", " s")}
 
 
 def effective_wait_s(df):
@@ -56,6 +71,8 @@ def _budget_rows(df, budget_col):
         "budget": np.asarray(df[budget_col], dtype=np.float64),
         "wait_s": effective_wait_s(df),
         "strength": np.asarray(df[STRENGTH_COL], dtype=np.float64) if STRENGTH_COL in df else np.nan,
+        "wait_se_s": np.asarray(df[WAIT_SE_COL], dtype=np.float64) if WAIT_SE_COL in df else np.nan,
+        "strength_se": np.asarray(df[STRENGTH_SE_COL], dtype=np.float64) if STRENGTH_SE_COL in df else np.nan,
         "config_hash": np.asarray(df["config_hash"]),
     })
 
@@ -84,8 +101,10 @@ def budget_envelope(df, budget_col="n_satellites", budgets=None):
     pandas.DataFrame
         ``budget``, ``wait_s`` (min over budget <= B; +inf when every such
         configuration never connects; NaN when there is none),
-        ``n_configs`` (configurations within B) and ``config_hash`` of the
-        minimiser (ties: smaller budget, then hash).
+        ``n_configs`` (configurations within B), ``config_hash`` of the
+        minimiser (ties: smaller budget, then hash) and its standard error
+        ``wait_se_s`` (column ``forward_wait.se_s`` when the results carry
+        it, else NaN).
 
     Notes
     -----
@@ -96,12 +115,13 @@ def budget_envelope(df, budget_col="n_satellites", budgets=None):
     for b in _budgets(df, budget_col, budgets):
         sub = rows[rows["budget"] <= b]
         if sub.empty:
-            out.append({"budget": b, "wait_s": math.nan, "n_configs": 0, "config_hash": None})
+            out.append({"budget": b, "wait_s": math.nan, "n_configs": 0, "config_hash": None,
+                        "wait_se_s": math.nan})
             continue
         best = sub.iloc[0]
         out.append({"budget": b, "wait_s": float(best["wait_s"]), "n_configs": int(len(sub)),
-                    "config_hash": best["config_hash"]})
-    return pd.DataFrame(out, columns=["budget", "wait_s", "n_configs", "config_hash"])
+                    "config_hash": best["config_hash"], "wait_se_s": float(best["wait_se_s"])})
+    return pd.DataFrame(out, columns=["budget", "wait_s", "n_configs", "config_hash", "wait_se_s"])
 
 
 def latency_conditioned_strength(df, budget_col="n_satellites", budgets=None, w_max_s=1.0):
@@ -126,7 +146,9 @@ def latency_conditioned_strength(df, budget_col="n_satellites", budgets=None, w_
     pandas.DataFrame
         ``budget``, ``strength`` (max S, ebit/s, over qualifying
         configurations with budget <= B; NaN when none qualifies),
-        ``n_configs``, ``n_feasible`` and ``config_hash`` of the maximiser.
+        ``n_configs``, ``n_feasible``, ``config_hash`` of the maximiser and
+        ``strength_se``, its autocorrelation-corrected standard error
+        (``series.S.se``; the +-1 SE band of the figures).
     """
     rows = _budget_rows(df, budget_col)
     rows = rows.sort_values(["strength", "budget", "config_hash"], ascending=[False, True, True], kind="mergesort")
@@ -136,12 +158,14 @@ def latency_conditioned_strength(df, budget_col="n_satellites", budgets=None, w_
         feas = sub[(sub["wait_s"] <= w_max_s) & np.isfinite(sub["strength"])]
         if feas.empty:
             out.append({"budget": b, "strength": math.nan, "n_configs": int(len(sub)), "n_feasible": 0,
-                        "config_hash": None})
+                        "config_hash": None, "strength_se": math.nan})
             continue
         best = feas.iloc[0]
         out.append({"budget": b, "strength": float(best["strength"]), "n_configs": int(len(sub)),
-                    "n_feasible": int(len(feas)), "config_hash": best["config_hash"]})
-    return pd.DataFrame(out, columns=["budget", "strength", "n_configs", "n_feasible", "config_hash"])
+                    "n_feasible": int(len(feas)), "config_hash": best["config_hash"],
+                    "strength_se": float(best["strength_se"])})
+    return pd.DataFrame(out, columns=["budget", "strength", "n_configs", "n_feasible", "config_hash",
+                                      "strength_se"])
 
 
 def select_waits(waits, criterion="city", window_s=1.0, threshold=None):
@@ -224,10 +248,11 @@ def _best_per(df, group_cols, kind, w_max_s):
             ok = (w <= w_max_s) & np.isfinite(s)
             if ok.any():
                 i = int(np.flatnonzero(ok)[np.argmax(s[ok])])
+                se = float(sub[STRENGTH_SE_COL].iloc[i]) if STRENGTH_SE_COL in sub else math.nan
                 rec.update({"strength": float(s[i]), "n_feasible": int(ok.sum()),
-                            "config_hash": sub["config_hash"].iloc[i]})
+                            "config_hash": sub["config_hash"].iloc[i], "strength_se": se})
             else:
-                rec.update({"strength": math.nan, "n_feasible": 0, "config_hash": None})
+                rec.update({"strength": math.nan, "n_feasible": 0, "config_hash": None, "strength_se": math.nan})
         rows.append(rec)
     return pd.DataFrame(rows)
 
@@ -304,3 +329,81 @@ def autocorrelation_tables(waits, series, criterion="city", window_s=1.0):
     timeseries = pd.DataFrame(ts, columns=["metric", "configs", "tau_int_mean_s", "tau_int_std_s",
                                            "n_eff_min", "n_eff_max"])
     return by_th, timeseries
+
+
+def grid_columns(df, exclude=()):
+    """The grid keys (:data:`GRID_KEYS`) present in ``df`` and not in ``exclude``."""
+    return [c for c in GRID_KEYS if c in df and c not in set(exclude)]
+
+
+def _grid_points(df, cols):
+    """One hashable grid point per row (floats rounded so 0.1 and 0.1000000001 agree)."""
+    cells = []
+    for c in cols:
+        v = df[c]
+        if pd.api.types.is_numeric_dtype(v):
+            cells.append(np.round(np.asarray(v, dtype=np.float64), 9).tolist())
+        else:
+            cells.append([str(x) for x in v])
+    return list(zip(*cells)) if cells else [()] * len(df)
+
+
+def shared_grid(df, fam_col, families=None, exclude=()):
+    """Rows at the grid points that every compared family ran (the shared-grid rule).
+
+    A configuration's grid point is its tuple of :data:`GRID_KEYS` values
+    other than ``exclude`` (the keys that define or vary inside a family,
+    e.g. ``ground.alpha`` when the families are lattice exponents: the
+    anisotropic envelope over alpha 0.5..1.2 stays one family). A point is
+    shared when each family in ``families`` has at least one row there;
+    envelopes over the shared rows compare the families on equal terms (an
+    altitude or S that only one family ran cannot win its comparison).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Rows with a family column ``fam_col`` and the grid keys.
+    fam_col : str
+    families : sequence of str, optional
+        The families compared; default every value of ``fam_col``.
+    exclude : sequence of str
+        Grid keys left out of the grid point.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The rows of ``families`` at shared points (empty when none is shared).
+    """
+    if df.empty:
+        return df
+    families = list(families) if families is not None else sorted(set(df[fam_col]))
+    df = df[df[fam_col].isin(families)]
+    cols = grid_columns(df, exclude)
+    points = _grid_points(df, cols)
+    fam = np.asarray(df[fam_col])
+    shared = None
+    for f in families:
+        have = {p for p, g in zip(points, fam) if g == f}
+        shared = have if shared is None else shared & have
+    keep = np.array([p in shared for p in points], dtype=bool)
+    return df[keep]
+
+
+def _fmt_value(v):
+    return f"{v:g}" if isinstance(v, (int, float, np.integer, np.floating)) else str(v)
+
+
+def grid_text(df, exclude=()):
+    """The grid of ``df`` in words: every grid key's values (a panel states its grid)."""
+    if df.empty:
+        return "grid: none"
+    parts = []
+    for c in grid_columns(df, exclude):
+        name, unit = _GRID_LABELS.get(c, (c, ""))
+        vals = sorted(set(df[c].tolist()), key=lambda x: (isinstance(x, str), x))
+        if len(vals) > 8 and not any(isinstance(v, str) for v in vals):
+            text = f"{_fmt_value(vals[0])}..{_fmt_value(vals[-1])} ({len(vals)} values)"
+        else:
+            text = ", ".join(_fmt_value(v) for v in vals)
+        parts.append(f"{name} {{{text}}}{unit}")
+    return "grid: " + "; ".join(parts)

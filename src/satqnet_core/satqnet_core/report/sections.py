@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import DEFAULTS, find_data_file
+from ..errors import ConfigError
 from ..ground import build_stations, lattice_points
 from ..plots import plot_station_map
 from ..traffic import load_cities, map_cities_to_stations
@@ -27,6 +28,8 @@ from .envelopes import (
     _thresholds_present,
     _with_family,
     alpha_family,
+    grid_text,
+    shared_grid,
     autocorrelation_tables,
     select_waits,
     service_family,
@@ -51,6 +54,21 @@ def _section_header_note(doc, selection_text):
     doc.p(f"Selection: {selection_text}.")
 
 
+def _shared(doc, sel, fams, exclude, fam_col="family"):
+    """The shared grid of a family comparison (envelopes.shared_grid) and its description."""
+    n0 = int(sel["config_hash"].nunique())
+    shared = shared_grid(sel, fam_col, fams, exclude)
+    n1 = int(shared["config_hash"].nunique()) if not shared.empty else 0
+    grid = "shared " + grid_text(shared, exclude)
+    if shared.empty:
+        doc.missing("the compared families share no grid point (no configuration of one family has a "
+                    "counterpart with the same altitude, planes, S, ... in every other).")
+    else:
+        doc.p(f"Shared grid (every compared family ran these points; {n0 - n1} of {n0} configurations of the "
+              f"selection lie off it and are left out): {grid_text(shared, exclude)[6:]}.")
+    return shared, grid
+
+
 def _section_ground(doc, ctx, base):
     o = ctx.options
     doc.h(2, "1. Ground-station geometry")
@@ -63,29 +81,33 @@ def _section_ground(doc, ctx, base):
     if len(fams) < 2:
         doc.missing("the sweep has fewer than two alpha families (-1, 0, > 0) at this selection.")
         return
+    sel, grid = _shared(doc, sel, fams, ("ground.alpha",))
+    if sel.empty:
+        return
     ths = _thresholds_present(sel, o.thresholds)
     if ths:
         _budget_panels(doc, ctx, sel, "family", fams, "n_satellites", ths, "ground_wait_vs_budget",
-                       "minimum mean forward wait vs satellite budget", "satellite budget N_sat", mark_first=True)
+                       "minimum mean forward wait vs satellite budget", "satellite budget N_sat", mark_first=True,
+                       grid=grid)
         doc.fig("ground_wait_vs_budget",
                 "Minimum mean forward wait vs satellite budget per ground geometry (envelope over N_sat <= B); "
-                "dotted lines: the smallest budget at which the threshold is reached. " + ctx.line(sel) + ".")
+                "dotted lines: the smallest budget at which the threshold is reached. " + ctx.line(sel, grid) + ".")
     else:
         doc.missing(f"none of the thresholds {list(o.thresholds)} is in the results.")
     _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.budgets), "wait",
                   "ground_wait_vs_theta", "minimum mean forward wait vs threshold at fixed satellite budgets",
-                  "minimum mean forward wait (s)", "N_sat")
+                  "minimum mean forward wait (s)", "N_sat", grid=grid)
     doc.fig("ground_wait_vs_theta",
             "Minimum mean forward wait vs connectivity threshold at satellite budgets "
-            f"{', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel) + ".")
+            f"{', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel, grid) + ".")
     _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.budgets), "strength",
                   "ground_strength_vs_theta", f"latency-conditioned strength (W_max = {o.w_max_s:g} s)",
-                  "best mean S (ebit/s)", "N_sat")
+                  "best mean S (ebit/s)", "N_sat", grid=grid)
     doc.fig("ground_strength_vs_theta",
             f"Latency-conditioned active-link strength (best time-averaged S among configurations with mean "
             f"forward wait <= W_max = {o.w_max_s:g} s) vs threshold at satellite budgets <= "
             f"{', '.join(_fmt_budget(b) for b in o.budgets)}; gaps: no configuration meets the bound. "
-            + ctx.line(sel) + ".")
+            + ctx.line(sel, grid) + ".")
 
 
 def _section_constellation(doc, ctx, base):
@@ -100,27 +122,144 @@ def _section_constellation(doc, ctx, base):
     if len(fams) < 2:
         doc.missing("the sweep lacks ADS or single-shell (f_polar = 0) configurations at this selection.")
         return
+    sel, grid = _shared(doc, sel, fams, ("constellation.polar_fraction",))
+    if sel.empty:
+        return
     if _thresholds_present(sel, [o.theta_full]):
         _budget_panels(doc, ctx, sel, "family", fams, "n_satellites", [o.theta_full],
                        "constellation_wait_vs_budget", "minimum mean forward wait vs satellite budget",
-                       "satellite budget N_sat")
+                       "satellite budget N_sat", grid=grid)
         doc.fig("constellation_wait_vs_budget",
                 f"ADS vs SS: minimum mean forward wait at theta = {o.theta_full:g} vs satellite budget. "
-                + ctx.line(sel) + ".")
+                + ctx.line(sel, grid) + ".")
     else:
         doc.missing(f"threshold {o.theta_full:g} is not in the results.")
     _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.ads_budgets), "wait",
                   "constellation_wait_vs_theta", "minimum mean forward wait vs threshold",
-                  "minimum mean forward wait (s)", "N_sat")
+                  "minimum mean forward wait (s)", "N_sat", grid=grid)
     doc.fig("constellation_wait_vs_theta",
             f"ADS vs SS: minimum mean forward wait vs threshold at satellite budgets "
-            f"{', '.join(_fmt_budget(b) for b in o.ads_budgets)}. " + ctx.line(sel) + ".")
+            f"{', '.join(_fmt_budget(b) for b in o.ads_budgets)}. " + ctx.line(sel, grid) + ".")
     _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.budgets), "strength",
                   "constellation_strength_vs_theta", f"latency-conditioned strength (W_max = {o.w_max_s:g} s)",
-                  "best mean S (ebit/s)", "N_sat")
+                  "best mean S (ebit/s)", "N_sat", grid=grid)
     doc.fig("constellation_strength_vs_theta",
             f"ADS vs SS: latency-conditioned strength (W_max = {o.w_max_s:g} s) vs threshold at satellite budgets "
-            f"<= {', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel) + ".")
+            f"<= {', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel, grid) + ".")
+    _constellation_fine(doc, ctx, ctx.all_cities_base)
+
+
+def _city_list_label(path_value, cities_path, main_names):
+    """'all cities' for the main city list, else the cities it leaves out."""
+    try:
+        names = set(load_cities(cities_path).name.tolist()) if cities_path else None
+    except (OSError, ConfigError):  # a results set from another machine: the file may be absent
+        names = None
+    if names is None:
+        return f"cities {Path(str(path_value)).name}"
+    if main_names is None or names == main_names:
+        return "all cities"
+    gone = sorted(main_names - names)
+    return "without " + ", ".join(gone) if gone else f"cities {Path(str(path_value)).name}"
+
+
+def _constellation_fine(doc, ctx, base_all):
+    """ADS vs SS at theta 0.90-1.00 in fine steps, per city list (with / without the stranded cities)."""
+    o = ctx.options
+    if base_all is None or base_all.empty:
+        return
+    sel = base_all[(base_all["service.policy"] == "mpc") & _eq(base_all, "service.terminals", o.ref_terminals)
+                   & (np.asarray(base_all["ground.alpha"], dtype=float) > 0)
+                   & (np.asarray(base_all["threshold"], dtype=float) >= o.fine_theta_min - 1e-9)]
+    sel = _with_family(sel, "shell", shell_family, "constellation.polar_fraction")
+    if sel.empty or sel["threshold"].nunique() < 3 or sel["shell"].nunique() < 2:
+        doc.missing(f"the ADS-vs-SS figure at fine thresholds needs >= 3 thresholds in [{o.fine_theta_min:g}, 1] "
+                    "for both shells (sweep analysis.thresholds, e.g. 0.90, 0.91, ..., 1.00).")
+        return
+    paths = sel["traffic.cities"].astype(str) if "traffic.cities" in sel else pd.Series("default", index=sel.index)
+    full = sel["traffic.cities_path"].astype(str) if "traffic.cities_path" in sel else paths
+    main = ctx.main_cities
+    main_path = full[paths == main].iloc[0] if (paths == main).any() else None
+    try:
+        main_names = set(load_cities(main_path).name.tolist()) if main_path else None
+    except (OSError, ConfigError):
+        main_names = None
+    labels = {v: _city_list_label(v, full[paths == v].iloc[0], main_names) for v in sorted(set(paths))}
+    sel = sel.assign(family=[f"{sh}, {labels[c]}" for sh, c in zip(sel["shell"], paths)])
+    fams = sorted(set(sel["family"]), key=lambda f: (not f.endswith("all cities"), f))
+    sel, grid = _shared(doc, sel, fams, ("constellation.polar_fraction",))
+    if sel.empty:
+        return
+    table = _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.ads_budgets), "wait",
+                          "constellation_wait_vs_theta_fine", "ADS vs SS near full connectivity",
+                          "minimum mean forward wait (s)", "N_sat", grid=grid)
+    ss_main = sel[(sel["shell"] == SHELL_FAMILIES[1])
+                  & ((sel["traffic.cities"].astype(str) == main) if "traffic.cities" in sel else True)]
+    drivers = _stranded_names(ss_main) if "stranded.never_in_majority" in sel else []
+    removed = sorted({lab[len("without "):] for lab in labels.values() if lab.startswith("without ")})
+    why = []
+    if removed:
+        why.append(f"the reduced city list leaves out {'; '.join(removed)}")
+    if drivers:
+        stations = set()
+        for t in ss_main.get("stranded.stations", []):
+            stations.update(json.loads(t) if isinstance(t, str) else [])
+        why.append("cities never in the majority component in the single-shell configurations: "
+                   + ", ".join(f"{n} ({k} of {m})" for n, k, m in drivers[:6])
+                   + (f", at station(s) {', '.join(str(x) for x in sorted(stations))}" if stations else ""))
+    doc.fig("constellation_wait_vs_theta_fine",
+            f"ADS vs SS: minimum mean forward wait vs threshold in fine steps from {o.fine_theta_min:g} to 1, at "
+            f"satellite budgets {', '.join(_fmt_budget(b) for b in o.ads_budgets)}, per city list"
+            + (f" ({'; '.join(why)})" if why else "") + ". " + ctx.line(sel, grid) + ".")
+    return table
+
+
+def _stranded_names(series, col="stranded.never_in_majority"):
+    """(city, configurations where it is stranded, configurations) sorted by count, from a JSON column."""
+    per_cfg = series.drop_duplicates("config_hash")
+    counts = {}
+    for text in per_cfg[col]:
+        for name in (json.loads(text) if isinstance(text, str) else []):
+            counts[name] = counts.get(name, 0) + 1
+    n = len(per_cfg)
+    return sorted(((c, k, n) for c, k in counts.items()), key=lambda t: (-t[1], t[0]))
+
+
+def _section_stranded(doc, ctx, series):
+    o = ctx.options
+    doc.h(2, "Stranded cities per design family")
+    col = "stranded.never_in_majority"
+    if series.empty or col not in series:
+        doc.missing("the results hold no stranded-city columns (summary.json `stranded`; the sweep store "
+                    "must record them as `stranded.*` in the series parts).")
+        return
+    ser = series[series["traffic.cities"].astype(str) == ctx.main_cities] if "traffic.cities" in series else series
+    rows = []
+    kinds = (("lattice", alpha_family, ("ground.alpha",)),
+             ("shell", shell_family, ("constellation.polar_fraction",)),
+             ("service", service_family, ("service.policy", "service.terminals")))
+    for kind, fn, cols in kinds:
+        fam = _with_family(ser, "family", fn, *cols)
+        for f, sub in fam.groupby("family", sort=True):
+            names = _stranded_names(sub, col)
+            n = int(sub["config_hash"].nunique())
+            with_any = sum(1 for t in sub.drop_duplicates("config_hash")[col]
+                           if isinstance(t, str) and json.loads(t))
+            stations = set()
+            if "stranded.stations" in sub:
+                for t in sub["stranded.stations"]:
+                    stations.update(json.loads(t) if isinstance(t, str) else [])
+            rows.append([kind, f, n, f"{with_any} ({with_any / n:.0%})" if n else "-",
+                         ", ".join(f"{c} {k}/{m}" for c, k, m in names[:o.stranded_top]) or "none",
+                         ", ".join(str(x) for x in sorted(stations)[:12]) or "-"])
+    pd.DataFrame(rows, columns=["kind", "family", "configs", "with stranded", "cities", "stations"]).to_csv(
+        doc.out / "data" / "stranded_cities.csv", index=False)
+    doc.table(["kind", "family", "configurations", "with a stranded city", "most often stranded (configs)",
+               "their stations"], rows,
+              caption="Cities never in the cities' majority component (W = dt; README, summary.json `stranded`) "
+                      "per design family: how many configurations strand at least one city (then theta = 1 is "
+                      "never met in any single epoch) and the cities most often stranded. "
+                      f"{ctx.line(ser)}. Numbers: data/stranded_cities.csv.")
 
 
 def _section_service(doc, ctx, base):
@@ -132,42 +271,44 @@ def _section_service(doc, ctx, base):
     _section_header_note(doc, f"anisotropic lattice (alpha > 0), ADS f_polar = {o.ref_polar_fraction:g}; "
                               "BPC = policy bpc with T = 2, MPC = envelope over T = 3..7")
     fams = [f for f in SERVICE_FAMILIES if not sel.empty and (sel["family"] == f).any()]
+    if len(fams) >= 2:
+        sel, grid = _shared(doc, sel, fams, ("service.policy", "service.terminals"))
     if len(fams) < 2:
         doc.missing("the sweep lacks BPC (T = 2) or MPC (T = 3..7) configurations at this selection.")
-    else:
+    elif not sel.empty:
         if _thresholds_present(sel, [o.theta_full]):
             _budget_panels(doc, ctx, sel, "family", fams, "n_satellites", [o.theta_full],
                            "service_wait_vs_budget", "minimum mean forward wait vs satellite budget",
-                           "satellite budget N_sat")
+                           "satellite budget N_sat", grid=grid)
             doc.fig("service_wait_vs_budget",
                     f"BPC vs MPC: minimum mean forward wait at theta = {o.theta_full:g} vs satellite budget. "
-                    + ctx.line(sel) + ".")
+                    + ctx.line(sel, grid) + ".")
             _budget_panels(doc, ctx, sel, "family", fams, "n_terminals", [o.theta_full],
                            "service_wait_vs_terminals", "minimum mean forward wait vs terminal budget",
-                           "terminal budget N_sat x T")
+                           "terminal budget N_sat x T", grid=grid)
             doc.fig("service_wait_vs_terminals",
                     f"BPC vs MPC: minimum mean forward wait at theta = {o.theta_full:g} vs terminal budget "
-                    "N_sat x T (envelope over N_sat x T <= B). " + ctx.line(sel) + ".")
+                    "N_sat x T (envelope over N_sat x T <= B). " + ctx.line(sel, grid) + ".")
         else:
             doc.missing(f"threshold {o.theta_full:g} is not in the results.")
         _theta_panels(doc, ctx, sel, "family", fams, "n_satellites", list(o.budgets), "wait",
                       "service_wait_vs_theta_satellites", "minimum mean forward wait vs threshold",
-                      "minimum mean forward wait (s)", "N_sat")
+                      "minimum mean forward wait (s)", "N_sat", grid=grid)
         doc.fig("service_wait_vs_theta_satellites",
                 f"BPC vs MPC: minimum mean forward wait vs threshold at satellite budgets "
-                f"{', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel) + ".")
+                f"{', '.join(_fmt_budget(b) for b in o.budgets)}. " + ctx.line(sel, grid) + ".")
         _theta_panels(doc, ctx, sel, "family", fams, "n_terminals", list(o.terminal_budgets), "wait",
                       "service_wait_vs_theta_terminals", "minimum mean forward wait vs threshold",
-                      "minimum mean forward wait (s)", "N_sat x T")
+                      "minimum mean forward wait (s)", "N_sat x T", grid=grid)
         doc.fig("service_wait_vs_theta_terminals",
                 f"BPC vs MPC: minimum mean forward wait vs threshold at terminal budgets "
-                f"{', '.join(_fmt_budget(b) for b in o.terminal_budgets)}. " + ctx.line(sel) + ".")
+                f"{', '.join(_fmt_budget(b) for b in o.terminal_budgets)}. " + ctx.line(sel, grid) + ".")
         _theta_panels(doc, ctx, sel, "family", fams, "n_terminals", list(o.terminal_budgets), "strength",
                       "service_strength_vs_theta", f"latency-conditioned strength (W_max = {o.w_max_s:g} s)",
-                      "best mean S (ebit/s)", "N_sat x T")
+                      "best mean S (ebit/s)", "N_sat x T", grid=grid)
         doc.fig("service_strength_vs_theta",
                 f"BPC vs MPC: latency-conditioned strength (W_max = {o.w_max_s:g} s) vs threshold at terminal "
-                f"budgets <= {', '.join(_fmt_budget(b) for b in o.terminal_budgets)}. " + ctx.line(sel) + ".")
+                f"budgets <= {', '.join(_fmt_budget(b) for b in o.terminal_budgets)}. " + ctx.line(sel, grid) + ".")
     _section_wait_vs_t(doc, ctx, base)
 
 
@@ -183,6 +324,9 @@ def _section_wait_vs_t(doc, ctx, base):
          & (np.asarray(base["n_terminals"], dtype=float) <= o.t_max_terminals)
          & _eq(base, "threshold", o.theta_full))
     sel = _with_family(base[m], "family", alpha_family, "ground.alpha")
+    if not sel.empty:
+        sel = shared_grid(sel, "family", sorted(set(sel["family"])), ("ground.alpha",))
+    grid = "shared " + grid_text(sel, ("ground.alpha",))
     if sel.empty or sel["service.terminals"].nunique() < 2:
         doc.missing(f"the wait-vs-T figure needs several T values with N_sat x T <= {o.t_max_terminals} "
                     f"at theta = {o.theta_full:g}.")
@@ -192,19 +336,19 @@ def _section_wait_vs_t(doc, ctx, base):
     for i, fam in enumerate(ALPHA_FAMILIES):
         t = table[table["family"] == fam].sort_values("service.terminals")
         if not t.empty:
-            _plot_curve(ax, t["service.terminals"], t["wait_s"], fam, _color(fam, i))
+            _plot_curve(ax, t["service.terminals"], t["wait_s"], fam, _color(fam, i), i=i)
     ax.set_xlabel("terminals per satellite T")
     ax.xaxis.set_major_locator(_plt().MaxNLocator(integer=True))
     ax.set_ylabel("minimum mean forward wait (s)")
     _wait_axis(ax, table["wait_s"])
     _legend(ax)
     ax.set_title(f"theta = {o.theta_full:g}, N_sat x T <= {o.t_max_terminals}", fontsize=9)
-    _finish(ctx, fig, doc.out / "figures" / "service_wait_vs_T.png", ctx.line(sel))
+    _finish(ctx, fig, doc.out / "figures" / "service_wait_vs_T.png", ctx.line(sel, grid))
     table.to_csv(doc.out / "data" / "service_wait_vs_T.csv", index=False)
     doc.fig("service_wait_vs_T",
             f"Minimum mean forward wait at theta = {o.theta_full:g} vs terminals per satellite T under a terminal "
             f"budget N_sat x T <= {o.t_max_terminals}, per ground geometry (f_polar = {o.ref_polar_fraction:g}; "
-            "T = 2 under either policy, T >= 3 MPC). " + ctx.line(sel) + ".")
+            "T = 2 under either policy, T >= 3 MPC). " + ctx.line(sel, grid) + ".")
 
 
 def _section_secondary(doc, ctx, base):
@@ -224,18 +368,22 @@ def _section_secondary(doc, ctx, base):
         doc.missing(f"none of the thresholds {list(o.thresholds)} is in the results.")
         return
     alts = sorted(set(sel["constellation.altitude_km"].astype(float)))
-    cmap = plt.get_cmap("coolwarm")
 
     def alt_color(h):
-        return cmap((h - alts[0]) / max(alts[-1] - alts[0], 1e-9))
+        # discrete colours (with _plot_curve's marker/line cycle): neighbouring altitudes stay apart
+        return f"C{alts.index(h) % 10}"
 
     # (a) wait vs budget per altitude, panels by plane count and theta.
     planes = [p for p in o.planes_panels if _eq(sel, "constellation.planes", p).any()]
     if planes:
         rows = []
         fig, axes = plt.subplots(len(planes), len(ths), figsize=(4.4 * len(ths), 3.3 * len(planes)), squeeze=False)
+        used = []
         for r, P in enumerate(planes):
             sp = sel[_eq(sel, "constellation.planes", P)]
+            sp = shared_grid(sp, "constellation.altitude_km", sorted(set(sp["constellation.altitude_km"])),
+                             ("constellation.altitude_km",))
+            used.append(sp)
             env = _envelope_long(sp, ["constellation.altitude_km", "threshold"], "n_satellites", None, "wait",
                                  o.w_max_s)
             env.insert(0, "constellation.planes", P)
@@ -245,42 +393,47 @@ def _section_secondary(doc, ctx, base):
                 for h in alts:
                     t = env[np.isclose(env["constellation.altitude_km"], h) & np.isclose(env["threshold"], th)]
                     if not t.empty:
-                        _plot_curve(ax, t["budget"], t["wait_s"], f"{h:g} km", alt_color(h), steps=True)
+                        _plot_curve(ax, t["budget"], t["wait_s"], f"{h:g} km", alt_color(h), steps=True,
+                                    i=alts.index(h))
                 ax.set_title(f"{P} planes, theta = {th:g}", fontsize=9)
                 ax.set_xlabel("satellite budget N_sat")
                 ax.set_ylabel("minimum mean forward wait (s)")
                 _wait_axis(ax, env[np.isclose(env["threshold"], th)]["wait_s"])
                 _mark_empty(ax, "no data")
         _legend(axes)
-        used = sel[np.isin(np.asarray(sel["constellation.planes"]), planes)]
-        _finish(ctx, fig, doc.out / "figures" / "secondary_wait_vs_budget.png", ctx.line(used))
+        used = pd.concat(used)
+        grid = "per panel, altitudes on a shared " + grid_text(used, ("constellation.altitude_km",))
+        _finish(ctx, fig, doc.out / "figures" / "secondary_wait_vs_budget.png", ctx.line(used, grid))
         pd.concat(rows, ignore_index=True).to_csv(doc.out / "data" / "secondary_wait_vs_budget.csv", index=False)
         doc.fig("secondary_wait_vs_budget",
                 f"Minimum mean forward wait vs satellite budget per altitude, for {', '.join(map(str, planes))} "
-                "orbital planes (envelope over satellites per plane). " + ctx.line(used) + ".")
+                "orbital planes (envelope over satellites per plane; each panel keeps the points every "
+                "altitude ran). " + ctx.line(used, grid) + ".")
     else:
         doc.missing(f"no configurations with {list(o.planes_panels)} planes.")
 
     # (b) wait and strength vs planes at S = spp_ref, per altitude.
     sp = sel[_eq(sel, "constellation.sats_per_plane", o.spp_ref)]
+    sp = shared_grid(sp, "constellation.altitude_km", alts, ("constellation.altitude_km",))
     _vs_planes(doc, ctx, sp, "constellation.altitude_km", alts, lambda h: f"{h:g} km", alt_color, ths,
                "secondary_vs_planes_altitude",
                f"Mean forward wait (top) and latency-conditioned strength (bottom, W_max = {o.w_max_s:g} s) vs "
                f"number of orbital planes per altitude at S = {o.spp_ref} satellites per plane",
-               f"no configurations with {o.spp_ref} satellites per plane over several plane counts.")
+               f"no configurations with {o.spp_ref} satellites per plane over several plane counts.",
+               grid="shared " + grid_text(sp, ("constellation.altitude_km",)))
     # (c) vs planes per S at the reference altitude.
     sh = sel[_eq(sel, "constellation.altitude_km", o.altitude_ref_km)]
     spps = sorted(set(sh["constellation.sats_per_plane"].astype(int))) if not sh.empty else []
-    cm2 = plt.get_cmap("viridis")
-
+    sh = shared_grid(sh, "constellation.sats_per_plane", spps, ("constellation.sats_per_plane",))
     def spp_color(s):
-        return cm2((s - spps[0]) / max(spps[-1] - spps[0], 1e-9) * 0.9) if spps else "k"
+        return f"C{spps.index(int(s)) % 10}" if spps else "k"
 
     _vs_planes(doc, ctx, sh, "constellation.sats_per_plane", spps, lambda s: f"S = {int(s)}", spp_color, ths,
                "secondary_vs_planes_spp",
                f"Mean forward wait (top) and latency-conditioned strength (bottom, W_max = {o.w_max_s:g} s) vs "
                f"number of orbital planes per satellites-per-plane S at h = {o.altitude_ref_km:g} km",
-               f"no configurations at {o.altitude_ref_km:g} km over several plane counts.")
+               f"no configurations at {o.altitude_ref_km:g} km over several plane counts.",
+               grid="shared " + grid_text(sh, ("constellation.sats_per_plane",)))
 
 
 def _lattice_params(series):
@@ -451,6 +604,9 @@ def _section_overview(doc, ctx, res):
         doc.p(f"Horizons: {', '.join(f'{h:g} s' for h in hz)}; satellite budgets {sats.min()}-{sats.max()}; "
               f"thresholds: {', '.join(f'{t:g}' for t in sorted(set(waits['threshold'])))}; "
               f"windows: {', '.join(f'{w:g} s' for w in sorted(set(waits['window_s'])))}." if not waits.empty else "")
+        doc.p(f"Swept values (from the results, every block together): {grid_text(series)[6:]}; "
+              f"N_sat {sats.min()}-{sats.max()}. Blocks need not share these values: each family comparison "
+              "below keeps only the grid points all its families ran (shared grid) and says which.")
     doc.p(f"Figures use the {o.criterion} criterion (city-pair fraction) with window W = {o.window_s:g} s unless "
           f"stated; latency-conditioned strength uses W_max = {o.w_max_s:g} s. Wait = mean forward wait "
           "(MODEL.md s8); budget envelope = minimum over configurations within the budget (MODEL.md s10). A "
