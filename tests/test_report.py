@@ -293,7 +293,7 @@ def test_fine_ads_figure_compares_city_lists_and_main_figures_keep_the_main_list
     src = Path(load_config()["traffic"]["cities_path"])
     lines = src.read_text().splitlines()
     reduced = tmp_path / "cities_without_nordic.csv"
-    reduced.write_text("\n".join(l for l in lines if not l.startswith(("Stockholm,", "Helsinki,"))) + "\n")
+    reduced.write_text("\n".join(line for line in lines if not line.startswith(("Stockholm,", "Helsinki,"))) + "\n")
     root = tmp_path / "sweep"
     synthetic_results(root, keep=lambda o: o["alpha"] == 0.8 and o["policy"] == "mpc" and o["T"] == 7,
                       reduced_cities=reduced)

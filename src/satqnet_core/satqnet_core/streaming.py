@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .engine import BATCH_BLOCK_EPOCHS, LinkService, Trace
+from .engine import BATCH_BLOCK_EPOCHS, LinkService, StationUse, Trace
 from .graph import WindowForest, threshold_counts
 from .waits import forward_waits
 
@@ -148,12 +148,15 @@ class Forecaster:
         self.forest = WindowForest(scenario.n_stations, scenario.station_cities, [1], scenario.thresholds,
                                    scenario.n_epochs)
         self.need = np.stack([self.forest.need_pairs, self.forest.need_lcc])
+        # served / paired / majority counts per station (M7 at W = dt), for the summary's stranded cities
+        self.station_use = StationUse(scenario.station_cities, scenario.city_station, scenario.cities.name)
         self._k0 = -1
         self._pos = None
         self.reset()
 
     def reset(self):
         self.forest.reset()
+        self.station_use.reset()
         self._ups = [[collections.deque() for _ in range(self.need.shape[1])] for _ in range(2)]
 
     @property
@@ -174,6 +177,7 @@ class Forecaster:
         while self.forest.next_epoch <= last:
             e = self.forest.next_epoch
             edges = self.link.edges(self._positions(e))
+            self.station_use.push(edges.a, edges.b)
             pairs, lcc = self.forest.push(edges.a, edges.b)
             for ci, value in ((0, pairs), (1, lcc)):
                 for ti in np.flatnonzero(value >= self.need[ci]):
@@ -300,8 +304,9 @@ class TraceCollector:
         """Every window and accumulation value of the run is in."""
         return bool(self.got_win.all() and self.got_acc.all())
 
-    def trace(self, timing=None):
-        """The :class:`~satqnet_core.engine.Trace` of the rows received."""
+    def trace(self, timing=None, station_use=None):
+        """The :class:`~satqnet_core.engine.Trace` of the rows received (``station_use``: a complete
+        :class:`~satqnet_core.engine.StationUse` of the same epochs, for the stranded-city keys)."""
         return Trace.from_series(self.step_s, self.n_stations, self.counts, self.windows_n, self.lcc_frac,
                                  self.city_frac, self.S, self.E, self.n_edges, self.win_pairs, self.win_lcc,
-                                 self.accum, timing)
+                                 self.accum, timing, station_use=station_use)

@@ -349,6 +349,12 @@ class ControllerNode(Node):
                                     throttle_duration_sec=5.0)
         self._check_finish()
 
+    def _station_use(self):
+        """Per-station use over the whole run, from the forecaster's engine (run to the end if it is off)."""
+        forecaster = self.forecaster if self.forecaster is not None else Forecaster(self.scenario)
+        forecaster.advance_to(self.n_epochs - 1)
+        return forecaster.station_use
+
     def _check_finish(self):
         if self.finished or self.n_metrics < self.n_epochs:
             return
@@ -366,7 +372,7 @@ class ControllerNode(Node):
         self._ensure_run_dir()
         wall_s = time.perf_counter() - self._wall0
         steady_s = self._t_last_metrics - self._t_first_metrics
-        result = RunResult.from_trace(self.scenario, self.collector.trace())
+        result = RunResult.from_trace(self.scenario, self.collector.trace(station_use=self._station_use()))
         summary = result.summary
         summary["timing"] = {"front_end": f"twin/{self.mode}", "wall_s": round(wall_s, 4),
                              "epochs_per_s": round(self.n_epochs / max(wall_s, 1e-9), 4),

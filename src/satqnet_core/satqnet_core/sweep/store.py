@@ -102,6 +102,10 @@ def series_row(cfg, summary, timing=None):
     """The row of ``series/part-<hash>.parquet`` (config, counts, series stats, timing)."""
     row = config_columns(cfg, summary)
     row.update(_series_columns(summary))
+    stranded = summary.get("stranded")
+    if stranded is not None:
+        for key in ("never_served", "never_paired", "never_in_majority", "stations"):
+            row[f"stranded.{key}"] = json.dumps(stranded[key])
     for key, value in (timing or {}).items():
         row[f"timing.{key}"] = float(value)
     return row
