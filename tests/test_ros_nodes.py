@@ -115,15 +115,10 @@ def graph(rclpy_context):
 
 
 def _same_summary(twin, batch):
-    """The twin's summary equals the batch one apart from ``timing``.
-
-    The stranded-city keys (``cities``, ``stranded``) need per-station counts
-    that the twin's trace does not carry yet (README, summary.json): they may
-    be absent from the twin's summary, and equal the batch's where present.
-    """
+    """The twin's summary equals the batch one apart from ``timing`` (the stranded-city keys included)."""
     twin = {k: v for k, v in twin.items() if k != "timing"}
-    assert set(batch) - set(twin) <= {"cities", "stranded"}, set(batch) - set(twin)
-    return twin == {k: v for k, v in batch.items() if k in twin}
+    assert set(twin) == set(batch) - {"timing"}, set(twin) ^ (set(batch) - {"timing"})
+    return twin == {k: v for k, v in batch.items() if k != "timing"}
 
 
 def test_late_joiner_gets_ground_stations(rclpy_context, graph, batch):

@@ -153,5 +153,10 @@ def test_collector_rebuilds_the_trace_from_rows_in_any_order(batch):
     # the collector's rows carry no per-station counts: every key but the stranded-city ones
     assert summary == {k: v for k, v in full.items() if k not in ("cities", "stranded")}
     assert got.station_use is None and "stranded" in full
+    # with the forecaster's per-station counts (what the controller passes) the summaries are equal
+    forecaster = Forecaster(scenario)
+    forecaster.advance_to(scenario.n_epochs - 1)
+    with_use = RunResult.from_trace(scenario, col.trace(station_use=forecaster.station_use)).summary
+    assert with_use == full
     col.reset()
     assert col.n_metrics == 0 and not col.got_win.any() and (col.tracker.k == -1).all()
