@@ -24,6 +24,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from rosutil import spin_until  # noqa: E402
+from satqnet_interfaces.msg import Forecast, Metrics  # noqa: E402
 from sensor_msgs.msg import PointCloud2, PointField  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
@@ -32,7 +33,7 @@ from satqnet_core.engine import run_trace  # noqa: E402
 from satqnet_core.results import summarize  # noqa: E402
 from satqnet_core.scenario import Scenario  # noqa: E402
 from satqnet_core.waits import forward_waits  # noqa: E402
-from satqnet_ros import common, messages  # noqa: E402
+from satqnet_ros import common, messages, typed_messages  # noqa: E402
 from satqnet_ros.connectivity_node import ConnectivityNode  # noqa: E402
 from satqnet_ros.controller_node import ControllerNode  # noqa: E402
 from satqnet_ros.link_service_node import LinkServiceNode, station_table  # noqa: E402
@@ -133,7 +134,7 @@ def test_late_joiner_gets_ground_stations(rclpy_context, graph, batch):
     assert rows.tobytes() == station_table(batch["scenario"]).tobytes()
     assert msg.header.frame_id == "earth_fixed"
     assert msg.header.stamp == messages.SimTime.from_config(batch["cfg"]).stamp(0)
-    assert int(rows["city"].sum()) == batch["scenario"].n_cities
+    assert int(rows["n_cities"].sum()) == batch["scenario"].n_cities
 
 
 def test_malformed_edges_are_logged_not_fatal(rclpy_context, graph, capfd):
@@ -144,7 +145,7 @@ def test_malformed_edges_are_logged_not_fatal(rclpy_context, graph, capfd):
     g = graph([conn, probe])
     pub = probe.create_publisher(PointCloud2, "/satqnet/edges", common.QOS_EPOCH)
     metrics = []
-    probe.create_subscription(PointCloud2, "/satqnet/metrics", metrics.append, common.QOS_TABLE)
+    probe.create_subscription(Metrics, "/satqnet/metrics", metrics.append, common.QOS_TABLE)
     sim = messages.SimTime.from_config(conn.cfg)
     bad = PointCloud2(height=1, width=1, point_step=12, row_step=12)
     bad.header.stamp = sim.stamp(0)
@@ -160,8 +161,9 @@ def test_malformed_edges_are_logged_not_fatal(rclpy_context, graph, capfd):
     probe.destroy_timer(timer)
     g.until(lambda: False, timeout_s=0.3)  # further copies of epoch 0 arrive: duplicates, not counted
     assert conn.next_epoch == 1
-    row = messages.from_cloud(metrics[0], conn._metrics_dtype)[0]
-    assert (int(row["k"]), int(row["n_edges"]), float(row["S"])) == (0, 0, 0.0)
+    row = metrics[0]
+    assert (row.k, row.n_edges, row.mean_rate_hz, row.held) == (0, 0, 0.0, False)
+    assert len(row.up) == len(row.up_threshold) == len(row.up_criterion) == 2 * len(conn.thresholds)
     err = capfd.readouterr().err
     assert "edges message rejected" in err and "do not match the expected" in err
 
@@ -247,10 +249,10 @@ def test_external_clock_forecast_and_waits(rclpy_context, graph, batch, tmp_path
     forecasts = {}
 
     def on_forecast(msg):
-        rows = messages.from_cloud(msg, messages.FORECAST_DTYPE)
-        forecasts[int(rows["k"][0])] = rows.copy()
+        rows = typed_messages.forecast_table(msg)
+        forecasts[int(rows["k"][0])] = rows
 
-    clock.create_subscription(PointCloud2, "/satqnet/waits/forecast", on_forecast, common.QOS_TABLE)
+    clock.create_subscription(Forecast, "/satqnet/waits/forecast", on_forecast, common.QOS_TABLE)
     pub = clock.create_publisher(Clock, "/clock", common.QOS_CLOCK)
     sim = messages.SimTime.from_config(batch["cfg"])
     for k in range(K):
@@ -301,9 +303,7 @@ def test_connectivity_holds_skipped_epochs_and_ignores_stale_ones(rclpy_context,
     g = graph([conn, probe])
     pub = probe.create_publisher(PointCloud2, "/satqnet/edges", common.QOS_EPOCH)
     rows = {}
-    probe.create_subscription(PointCloud2, "/satqnet/metrics",
-                              lambda m: rows.setdefault(int(messages.from_cloud(m)["k"][0]),
-                                                        messages.from_cloud(m)[0].copy()), common.QOS_TABLE)
+    probe.create_subscription(Metrics, "/satqnet/metrics", lambda m: rows.setdefault(m.k, m), common.QOS_TABLE)
     sim = messages.SimTime.from_config(conn.cfg)
     e0 = np.zeros(2, messages.EDGE_DTYPE)
     e0["station_a"], e0["station_b"], e0["satellite"], e0["rate_hz"] = [0, 1], [1, 2], [4, 4], [10.0, 30.0]
@@ -320,9 +320,9 @@ def test_connectivity_holds_skipped_epochs_and_ignores_stale_ones(rclpy_context,
     send_until(3, np.zeros(0, messages.EDGE_DTYPE), lambda: 3 in rows)
     assert conn.next_epoch == 4 and conn.held == 2
     for k in (1, 2):  # held at epoch 0's edges
-        assert int(rows[k]["held"]) == 1
-        assert (int(rows[k]["n_edges"]), float(rows[k]["E"]), float(rows[k]["S"])) == (2, 40.0, 20.0)
-    assert int(rows[3]["held"]) == 0 and int(rows[3]["n_edges"]) == 0
+        assert rows[k].held
+        assert (rows[k].n_edges, rows[k].total_rate_hz, rows[k].mean_rate_hz) == (2, 40.0, 20.0)
+    assert not rows[3].held and rows[3].n_edges == 0
     send_until(1, e0, lambda: conn.duplicates >= 1)  # already pushed: never counted again
     assert conn.next_epoch == 4 and conn.conn.n_edges[1] == 2
 

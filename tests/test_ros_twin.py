@@ -113,7 +113,7 @@ def test_link_service_restart_mid_run_loses_and_repeats_nothing(processes, tmp_p
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import PointCloud2
+    from satqnet_interfaces.msg import Metrics
     from std_srvs.srv import SetBool, Trigger
 
     from satqnet_ros import common, messages
@@ -127,8 +127,7 @@ def test_link_service_restart_mid_run_loses_and_repeats_nothing(processes, tmp_p
     try:
         seen_k = []
         metrics_sub = probe.create_subscription(
-            PointCloud2, "/satqnet/metrics", lambda m: seen_k.append(int(messages.from_cloud(m)["k"][0])),
-            common.QOS_TABLE)
+            Metrics, "/satqnet/metrics", lambda m: seen_k.append(m.k), common.QOS_TABLE)
         clocks = []
         clock_sub = probe.create_subscription(Clock, "/clock", clocks.append, common.QOS_CLOCK)
         # metrics are volatile: the probe must be matched with the connectivity

@@ -150,6 +150,7 @@ class Forecaster:
         self.need = np.stack([self.forest.need_pairs, self.forest.need_lcc])
         self._k0 = -1
         self._pos = None
+        self.edge_hooks = []  # called as hook(k, edges) for every epoch computed (queries.QueryEngine)
         self.reset()
 
     def reset(self):
@@ -174,6 +175,8 @@ class Forecaster:
         while self.forest.next_epoch <= last:
             e = self.forest.next_epoch
             edges = self.link.edges(self._positions(e))
+            for hook in self.edge_hooks:
+                hook(e, edges)
             pairs, lcc = self.forest.push(edges.a, edges.b)
             for ci, value in ((0, pairs), (1, lcc)):
                 for ti in np.flatnonzero(value >= self.need[ci]):

@@ -4,7 +4,9 @@ Parameters -> Scenario -> :class:`satqnet_core.engine.Connectivity` (MODEL.md
 s7 metrics, the window forest for s7 window unions and s8 accumulation).
 Edge lists are pushed strictly in epoch order, each epoch once:
 
-- ``k == next``: pushed; publishes ``metrics`` (one row), ``metrics/windows``
+- ``k == next``: pushed; publishes ``metrics`` (satqnet_interfaces/Metrics),
+  ``cities/components`` (CityComponents: the component label of every
+  city's station in G_k), ``metrics/windows``
   (the window values that became final at k: start k - n + 1 for each window
   of n epochs, plus every clipped window at the last epoch) and
   ``metrics/accumulation`` (the A_k that became known at k; at the last
@@ -27,9 +29,12 @@ from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 
 from satqnet_core.engine import Connectivity, EdgeList
+from satqnet_core.queries import station_labels
 from satqnet_core.scenario import Scenario
+from satqnet_interfaces.msg import CityComponents, Metrics
 
 from . import common
+from .typed_messages import components_msg, metrics_msg
 from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, EDGE_DTYPE, WINDOW_DTYPE, MessageError, SimTime,
                        from_cloud, metrics_dtype, to_cloud, up_field_name)
 
@@ -58,12 +63,15 @@ class ConnectivityNode(Node):
         self._metrics_dtype = metrics_dtype(self.thresholds, self.criteria)
         self._up_fields = [(up_field_name(c, float(t)), c, i)
                            for c in self.criteria for i, t in enumerate(self.thresholds)]
+        self._up_codes = [CRITERION_CODE[c] for _, c, _ in self._up_fields]
+        self._up_theta = [float(self.thresholds[i]) for _, _, i in self._up_fields]
         self._acc_crit = np.array([CRITERION_CODE["city"]] * len(self.thresholds)
                                   + [CRITERION_CODE["lcc"]] * len(self.thresholds), np.uint8)
         self._acc_theta = np.concatenate([self.thresholds, self.thresholds])
         self._clear()
 
-        self._metrics_pub = self.create_publisher(PointCloud2, "metrics", common.QOS_TABLE)
+        self._metrics_pub = self.create_publisher(Metrics, "metrics", common.QOS_TABLE)
+        self._components_pub = self.create_publisher(CityComponents, "cities/components", common.QOS_TABLE)
         self._windows_pub = self.create_publisher(PointCloud2, "metrics/windows", common.QOS_TABLE)
         self._accum_pub = self.create_publisher(PointCloud2, "metrics/accumulation", common.QOS_TABLE)
         self._sub = self.create_subscription(PointCloud2, "edges", self._on_edges, common.QOS_EPOCH)
@@ -108,7 +116,8 @@ class ConnectivityNode(Node):
         if k < nxt:
             self.duplicates += 1
             if k == nxt - 1 and self._last_msgs is not None:
-                for pub, m in zip((self._metrics_pub, self._windows_pub, self._accum_pub), self._last_msgs):
+                for pub, m in zip((self._metrics_pub, self._windows_pub, self._accum_pub, self._components_pub),
+                                  self._last_msgs):
                     pub.publish(m)
             return
         if k > nxt:
@@ -138,13 +147,17 @@ class ConnectivityNode(Node):
             rec[name] = (f.inst_pairs[j] >= f.need_pairs[i]) if crit == "city" else (f.inst_lcc[j] >= f.need_lcc[i])
         stamp = self.sim.stamp(j)
         # metrics first: the controller publishes the next epoch as soon as they arrive
-        metrics = to_cloud(rec, stamp)
+        metrics = metrics_msg(rec[0], self._up_codes, self._up_theta, [rec[0][n] for n, _, _ in self._up_fields],
+                              stamp)
         self._metrics_pub.publish(metrics)
         windows = to_cloud(self._window_rows(j), stamp)
         self._windows_pub.publish(windows)
         accumulation = to_cloud(self._accumulation_rows(j), stamp)
         self._accum_pub.publish(accumulation)
-        self._last_msgs = (metrics, windows, accumulation)
+        labels = station_labels(self.scenario.n_stations, edges.a, edges.b)[self.scenario.city_station]
+        components = components_msg(j, labels, stamp)
+        self._components_pub.publish(components)
+        self._last_msgs = (metrics, windows, accumulation, components)
         self._last_edges = edges
 
     def _window_rows(self, j):

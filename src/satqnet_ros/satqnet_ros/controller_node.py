@@ -34,6 +34,9 @@ unless ``shutdown_when_done`` is false.
 Services: ``~/pause`` (SetBool), ``~/step`` (Trigger: one epoch while
 paused), ``~/reset`` (Trigger: back to t_start with every statistic cleared;
 calls ``<connectivity_node>/reset`` first and restarts once it confirms).
+For schedulers (:mod:`satqnet_ros.scheduler_api`): ``~/query_wait``,
+``~/get_path``, the ``~/await_connectivity`` action and the latched
+``cities`` table.
 """
 
 import math
@@ -52,10 +55,11 @@ from satqnet_core.results import RunDir, default_run_dir, write_epochs_parquet
 from satqnet_core.run import RunResult
 from satqnet_core.scenario import Scenario
 from satqnet_core.streaming import Forecaster, TraceCollector
+from satqnet_interfaces.msg import Forecast, Metrics, Waits
 
-from . import common
-from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, FORECAST_DTYPE, WAITS_DTYPE, WINDOW_DTYPE, MessageError,
-                       SimTime, from_cloud, metrics_dtype, to_cloud)
+from . import common, scheduler_api
+from .messages import ACCUMULATION_DTYPE, CRITERION_CODE, WAITS_DTYPE, WINDOW_DTYPE, MessageError, SimTime, from_cloud
+from .typed_messages import forecast_msg, waits_msg
 
 __all__ = ["ControllerNode", "main"]
 
@@ -108,7 +112,6 @@ class ControllerNode(Node):
         self.thresholds = self.collector.thresholds
         self.window_s = self.collector.window_s
         self.criteria = self.cfg["analysis"]["criteria"]
-        self._metrics_dtype = metrics_dtype(self.thresholds, self.criteria)
         self.forecaster = Forecaster(self.scenario) if self.get_parameter("forecast").value else None
         self.paused = bool(self.get_parameter("start_paused").value)
         self.done = Future()
@@ -120,10 +123,10 @@ class ControllerNode(Node):
         else:
             self._clock_sub = self.create_subscription(Clock, "/clock", self._on_external_clock,
                                                        common.QOS_CLOCK_SUB)
-        self._waits_pub = self.create_publisher(PointCloud2, "waits", common.QOS_TABLE)
-        self._forecast_pub = self.create_publisher(PointCloud2, "waits/forecast", common.QOS_TABLE)
+        self._waits_pub = self.create_publisher(Waits, "waits", common.QOS_TABLE)
+        self._forecast_pub = self.create_publisher(Forecast, "waits/forecast", common.QOS_TABLE)
         self._subs = [
-            self.create_subscription(PointCloud2, "metrics", self._on_metrics, common.QOS_TABLE),
+            self.create_subscription(Metrics, "metrics", self._on_metrics, common.QOS_TABLE),
             self.create_subscription(PointCloud2, "metrics/windows", self._on_windows, common.QOS_TABLE),
             self.create_subscription(PointCloud2, "metrics/accumulation", self._on_accumulation, common.QOS_TABLE),
         ]
@@ -136,6 +139,8 @@ class ControllerNode(Node):
         self._rt_timer = None
         self._diag = common.Diagnostics(self, self._diagnostics)
         self._resetting = False
+        self.epoch_hooks = []  # called with k whenever sim time moves to epoch k
+        self.scheduler = scheduler_api.attach(self)
         self._start_run()
         self.get_logger().info(f"{self.mode} mode, {self.n_epochs} epochs of {self.step_s:g} s"
                                + (" (paused)" if self.paused else ""))
@@ -203,23 +208,18 @@ class ControllerNode(Node):
         """Sim time is now epoch k: forecast from it."""
         self.current_k = k
         self._ensure_run_dir()
+        for hook in self.epoch_hooks:
+            hook(k)
         if self.forecaster is None:
             return
         dt = self.step_s
         lookahead_n = int(math.floor(self.get_parameter("lookahead_s").value / dt + 1e-9))
         w = self.forecaster.waits_s(k, lookahead_n)
         horizon_s = (min(self.n_epochs - 1, k + lookahead_n) - k) * dt
-        rows = []
-        for c in self.criteria:
-            ci = CRITERION_CODE[c]
-            t = np.empty(len(self.thresholds), FORECAST_DTYPE)
-            t["criterion"] = ci
-            t["threshold"] = self.thresholds
-            t["k"] = k
-            t["wait_s"] = w[ci]
-            t["lookahead_s"] = horizon_s
-            rows.append(t)
-        self._forecast_pub.publish(to_cloud(np.concatenate(rows), self.sim.stamp(k)))
+        codes = [CRITERION_CODE[c] for c in self.criteria]
+        self._forecast_pub.publish(forecast_msg(
+            k, np.repeat(codes, len(self.thresholds)), np.tile(self.thresholds, len(codes)),
+            np.concatenate([w[ci] for ci in codes]), horizon_s, self.sim.stamp(k)))
 
     def _on_external_clock(self, msg):
         try:
@@ -294,14 +294,11 @@ class ControllerNode(Node):
             return None
 
     def _on_metrics(self, msg):
-        rows = self._decode(msg, self._metrics_dtype, "metrics")
-        if rows is None or rows.shape[0] != 1:
-            return
-        r = rows[0]
-        k = int(r["k"])
+        k = int(msg.k)
         if k >= self.n_epochs or self._resetting:
             return
-        if self.collector.add_metrics(k, r["lcc_frac"], r["city_frac"], r["S"], r["E"], r["n_edges"], r["held"]):
+        if self.collector.add_metrics(k, msg.lcc_frac, msg.city_frac, msg.mean_rate_hz, msg.total_rate_hz,
+                                      msg.n_edges, msg.held):
             self._t_last_metrics = time.monotonic()
             if self._t_first_metrics is None:
                 self._t_first_metrics = self._t_last_metrics
@@ -316,7 +313,7 @@ class ControllerNode(Node):
         if self.collector.add_windows(rows["window_s"], rows["k"], rows["city_pairs"], rows["lcc_size"]):
             self.rejected += 1
             self.get_logger().error("windows rows with an unknown window or epoch ignored", throttle_duration_sec=5.0)
-        self._waits_pub.publish(to_cloud(self._waits_table(), msg.header.stamp))
+        self._waits_pub.publish(waits_msg(self._waits_table(), msg.header.stamp))
         self._check_finish()
 
     def _waits_table(self):

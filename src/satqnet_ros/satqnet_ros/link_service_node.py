@@ -31,7 +31,7 @@ def station_table(scenario):
     t["x"] = st.ecef_m[:, 0]
     t["y"] = st.ecef_m[:, 1]
     t["z"] = st.ecef_m[:, 2]
-    t["city"] = scenario.station_cities
+    t["n_cities"] = scenario.station_cities  # cities this station serves
     return t
 
 

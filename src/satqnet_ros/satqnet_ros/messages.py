@@ -59,7 +59,7 @@ CRITERION_CODE = {name: i for i, name in enumerate(CRITERIA)}
 SATELLITE_DTYPE = np.dtype([("x", "<f8"), ("y", "<f8"), ("z", "<f8"),
                             ("shell", "<u4"), ("plane", "<u4"), ("slot", "<u4")])
 STATION_DTYPE = np.dtype([("id", "<u4"), ("lat_deg", "<f8"), ("lon_deg", "<f8"),
-                          ("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("city", "<u4")])
+                          ("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("n_cities", "<u4")])
 EDGE_DTYPE = np.dtype([("station_a", "<u4"), ("station_b", "<u4"), ("satellite", "<u4"),
                        ("rate_hz", "<f8")])
 WINDOW_DTYPE = np.dtype([("window_s", "<f8"), ("k", "<u4"), ("city_frac", "<f8"), ("lcc_frac", "<f8"),

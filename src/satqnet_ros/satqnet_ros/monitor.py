@@ -1,9 +1,10 @@
 """Terminal monitor of a running twin (``satqnet monitor``; the ``ros2 topic echo`` stand-in).
 
 Subscribes to ``metrics``, ``waits`` and ``waits/forecast`` of a twin
-namespace and prints, at most once per ``interval_s`` of wall time, the
-latest epoch's metrics and a waits table (one criterion and window).
-It needs no config: the tables describe themselves (PointCloud2 fields).
+namespace (satqnet_interfaces Metrics, Waits, Forecast) and prints, at most
+once per ``interval_s`` of wall time, the latest epoch's metrics and a waits
+table (one criterion and window). It needs no config: the messages carry
+their thresholds and windows.
 """
 
 import math
@@ -12,10 +13,11 @@ import time
 
 import numpy as np
 from rclpy.node import Node
-from sensor_msgs.msg import PointCloud2
+from satqnet_interfaces.msg import Forecast, Metrics, Waits
 
 from . import common
-from .messages import CRITERIA, CRITERION_CODE, MessageError, from_cloud
+from .messages import CRITERIA, CRITERION_CODE
+from .typed_messages import forecast_table, metrics_row, waits_table
 
 __all__ = ["MonitorNode", "format_status", "run_monitor", "main"]
 
@@ -78,25 +80,22 @@ class MonitorNode(Node):
         self.metrics = self.waits = self.forecast = None
         self.updates = 0
         self.errors = 0
-        for topic, attr in (("metrics", "metrics"), ("waits", "waits"), ("waits/forecast", "forecast")):
-            self.create_subscription(PointCloud2, topic, self._keeper(attr), 10)
+        for topic, kind, attr, read in (("metrics", Metrics, "metrics", metrics_row),
+                                        ("waits", Waits, "waits", waits_table),
+                                        ("waits/forecast", Forecast, "forecast", forecast_table)):
+            self.create_subscription(kind, topic, self._keeper(attr, read), 10)
 
-    def _keeper(self, attr):
+    def _keeper(self, attr, read):
         def cb(msg):
             try:
-                rows = from_cloud(msg)
-            except MessageError as exc:
+                rows = read(msg)
+            except (ValueError, IndexError) as exc:
                 self.errors += 1
                 self.get_logger().error(f"{attr} message rejected: {exc}", throttle_duration_sec=5.0)
                 return
+            setattr(self, attr, rows)
             if attr == "metrics":
-                if rows.shape[0] != 1 or "k" not in (rows.dtype.names or ()):
-                    self.errors += 1
-                    return
-                self.metrics = rows[0].copy()
                 self.updates += 1
-            else:
-                setattr(self, attr, rows.copy())
         return cb
 
 
