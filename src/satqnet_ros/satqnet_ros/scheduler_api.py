@@ -33,6 +33,7 @@ floor((t - t_start) / dt).
 import math
 
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from satqnet_interfaces.action import AwaitConnectivity
 from satqnet_interfaces.msg import Cities, PairPath
@@ -44,7 +45,10 @@ from satqnet_core.queries import QueryEngine, QueryError
 from . import common
 from .typed_messages import cities_msg
 
-__all__ = ["SchedulerApi", "attach"]
+__all__ = ["QOS_SERVICE", "SchedulerApi", "attach"]
+
+# Requests are kept 100 deep (rclpy's default is 10): a scheduler may have many in flight.
+QOS_SERVICE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def attach(node):
@@ -70,12 +74,11 @@ class SchedulerApi:
         self.rejected = 0
         self.answered = 0
         self._goals = set()
-        self._epoch_future = Future()
         self._last_k = -1
         self._cities_pub = node.create_publisher(Cities, "cities", common.QOS_LATCHED)
         self._cities_pub.publish(cities_msg(node.scenario, node.sim.stamp(0)))
-        node.create_service(QueryWait, "~/query_wait", self._on_query_wait)
-        node.create_service(GetPath, "~/get_path", self._on_get_path)
+        node.create_service(QueryWait, "~/query_wait", self._on_query_wait, qos_profile=QOS_SERVICE)
+        node.create_service(GetPath, "~/get_path", self._on_get_path, qos_profile=QOS_SERVICE)
         self._action = ActionServer(node, AwaitConnectivity, "~/await_connectivity",
                                     execute_callback=self._execute, goal_callback=self._on_goal,
                                     cancel_callback=self._on_cancel)
@@ -100,18 +103,19 @@ class SchedulerApi:
             raise QueryError(key, f"{stamp.sec}.{stamp.nanosec:09d}", allowed)
         return int(rel // sim.step_ns)
 
-    def _wake(self):
-        future, self._epoch_future = self._epoch_future, Future()
-        future.set_result(self._last_k)
-
     def _on_epoch(self, k):
-        if k < self._last_k:  # a reset: the goals' start epochs are gone
-            self._goals.clear()
+        reset = k < self._last_k  # a reset: the goals' start epochs are gone
         self._last_k = k
-        self._wake()
+        for goal in list(self._goals):
+            if reset:
+                goal.finish("reset", k)
+            else:
+                goal.step(k)
 
-    def _on_cancel(self, _handle):
-        self._wake()  # a waiting goal sees the request now, not at the next epoch
+    def _on_cancel(self, handle):
+        for goal in list(self._goals):
+            if goal.handle is handle or goal.handle.goal_id == handle.goal_id:
+                goal.finish("cancel", self.now_epoch)
         return CancelResponse.ACCEPT
 
     # ------------------------------------------------------------ services
@@ -197,42 +201,68 @@ class SchedulerApi:
 
     async def _execute(self, handle):
         ids, theta, n, deadline_s = self._parse_goal(handle.request)
-        k0 = self.now_epoch
-        last = self.n_epochs - 1
-        if deadline_s > 0:
-            last = min(last, k0 + int(math.floor(deadline_s / self.step_s + 1e-9)))
-        self._goals.add(handle)
-        found = None  # first epoch >= k at which the goal is met (None: never before the trace end)
-        searched_from = None
-        result = AwaitConnectivity.Result()
+        goal = _Goal(self, handle, ids, theta, n, deadline_s)
+        self._goals.add(goal)
         try:
-            while True:
-                k = self.now_epoch
-                if handle not in self._goals:  # the run was reset
-                    handle.abort()
-                    result.epoch, result.wait_s = k, math.nan
-                    return result
-                if searched_from is None or (found is not None and k > found):
-                    ans = self.engine.wait(ids, theta, n, k)
-                    found, searched_from = ans.epoch, k
-                if found is not None and found <= k:
-                    result.met, result.epoch = True, int(found)
-                    result.wait_s = (found - k0) * self.step_s
-                    result.paths = self.pair_paths(ids, int(found))
-                    handle.succeed()
-                    return result
-                if handle.is_cancel_requested:
-                    handle.canceled()
-                    result.epoch, result.wait_s = k, (k - k0) * self.step_s
-                    return result
-                if k >= last:
-                    handle.succeed()
-                    result.epoch, result.wait_s = k, (k - k0) * self.step_s
-                    return result
-                fb = AwaitConnectivity.Feedback()
-                fb.epoch = k
-                fb.predicted_wait_s = math.inf if found is None else (found - k) * self.step_s
-                handle.publish_feedback(fb)
-                await self._epoch_future
+            goal.step(self.now_epoch)
+            outcome = await goal.done
         finally:
-            self._goals.discard(handle)
+            self._goals.discard(goal)
+        if outcome == "cancel":
+            handle.canceled()
+        elif outcome == "reset":
+            handle.abort()
+        else:
+            handle.succeed()
+        return goal.result
+
+
+class _Goal:
+    """One accepted AwaitConnectivity goal, stepped by the controller's epochs.
+
+    Feedback and the decision are made in the epoch hook itself, so no epoch
+    is missed whatever order the executor runs the goal's coroutine in; the
+    coroutine only waits for ``done`` and sets the final status.
+    """
+
+    def __init__(self, api, handle, ids, theta, n, deadline_s):
+        self.api, self.handle = api, handle
+        self.ids, self.theta, self.n = ids, theta, n
+        self.k0 = api.now_epoch
+        self.last = api.n_epochs - 1
+        if deadline_s > 0:
+            self.last = min(self.last, self.k0 + int(math.floor(deadline_s / api.step_s + 1e-9)))
+        self.found = None  # first epoch >= the epoch searched from at which the goal is met (None: never)
+        self.searched = False
+        self.last_feedback = -1
+        self.result = AwaitConnectivity.Result()
+        self.done = Future()
+
+    def finish(self, outcome, k=None):
+        if self.done.done():
+            return
+        if k is not None:
+            self.result.epoch, self.result.wait_s = int(k), (k - self.k0) * self.api.step_s
+        self.done.set_result(outcome)
+
+    def step(self, k):
+        """Sim time is at epoch k: finish when met or past the deadline, else publish feedback."""
+        if self.done.done():
+            return
+        dt = self.api.step_s
+        if not self.searched or (self.found is not None and k > self.found):
+            # from k the answer changes only once epoch `found` has passed (no up epoch before it)
+            self.found = self.api.engine.wait(self.ids, self.theta, self.n, k).epoch
+            self.searched = True
+        if self.found is not None and self.found <= k:
+            self.result.met = True
+            self.result.paths = self.api.pair_paths(self.ids, int(self.found))
+            self.finish("met", self.found)
+        elif k >= self.last:
+            self.finish("deadline", k)
+        elif k != self.last_feedback:
+            fb = AwaitConnectivity.Feedback()
+            fb.epoch = int(k)
+            fb.predicted_wait_s = math.inf if self.found is None else (self.found - k) * dt
+            self.handle.publish_feedback(fb)
+            self.last_feedback = k
