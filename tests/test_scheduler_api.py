@@ -334,3 +334,24 @@ def test_await_connectivity_feedback_result_cancel_and_several_goals(twin, batch
     res = results["deadline"].result()
     assert res.status == GoalStatus.STATUS_SUCCEEDED and not res.result.met and res.result.epoch == 5
     assert all(math.isinf(f.predicted_wait_s) for f in feedback["deadline"])
+
+
+def test_example_scheduler_starts_each_request_at_its_first_connected_epoch(ros_domain_id, batch):
+    from satqnet_ros.scheduler_example import run_example
+
+    rep = run_example(QCFG, n_requests=16, seed=3, timeout_s=DEADLINE_S)
+    q, reqs = batch["engine"], rep["requests"]
+    free = {}
+    for r in reqs:  # arrival order: replay the query scheduler's rule with the core engine
+        ready = max(r.arrival, free.get(r.pair, 0))
+        if ready >= q.n_epochs:  # its pair is busy to the trace end
+            assert r.start.get("query") is None and r.start.get("naive") is None
+            continue
+        ans = q.wait(q.city_set([r.city_a, r.city_b]), 1.0, 1, ready)
+        assert r.start["query"] == ans.epoch
+        free[r.pair] = q.n_epochs if ans.censored else ans.epoch + r.hold_epochs
+        if r.start.get("naive") is not None:
+            # the naive one acts an epoch after an observation: never earlier than the exact start
+            assert r.start["query"] is not None and r.start["naive"] > r.start["query"]
+    assert rep["query"]["served"] >= rep["naive"]["served"] >= 1
+    assert rep["both"]["query_mean_latency_s"] < rep["both"]["naive_mean_latency_s"]

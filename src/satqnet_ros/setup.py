@@ -24,6 +24,7 @@ NODES = [
     "connectivity_node",
     "controller_node",
     "monitor",
+    "scheduler_example",
 ]
 VERBS = ["twin", "monitor"]
 
