@@ -67,7 +67,13 @@ def client(rate_hz, out_path, seed=0, startup_timeout_s=300.0):
     out = {"query_wait": [], "get_path": [], "not_ok": 0}
     period = 1.0 / rate_hz
     i, t_next, missing = 0, time.monotonic(), 0
-    while missing < 20:
+    out["started_wall"] = time.time()
+    while missing < 20:  # the twin is gone once its services are for a second
+        if not (qw.service_is_ready() and gp.service_is_ready()):
+            missing += 1
+            ex.spin_once(timeout_sec=0.05)
+            continue
+        missing = 0
         a, b = (cities[int(x)] for x in rng.choice(len(cities), 2, replace=False))
         kind = "query_wait" if i % 2 == 0 else "get_path"
         if kind == "query_wait":
@@ -75,14 +81,11 @@ def client(rate_hz, out_path, seed=0, startup_timeout_s=300.0):
         else:
             fut = gp.call_async(GetPath.Request(city_a=a, city_b=b))
         t_send = time.perf_counter()
-        while not fut.done() and time.perf_counter() - t_send < 5.0:
+        while not fut.done() and time.perf_counter() - t_send < 2.0:
             ex.spin_once(timeout_sec=0.001)
         if fut.done():
             out[kind].append(time.perf_counter() - t_send)
             out["not_ok"] += (kind == "query_wait" and not fut.result().ok)
-            missing = 0
-        if not (qw.service_is_ready() and gp.service_is_ready()):
-            missing += 1
         i += 1
         t_next += period
         time.sleep(max(0.0, t_next - time.monotonic()))

@@ -46,7 +46,6 @@ __all__ = ["PATH_METRICS", "QueryError", "WaitAnswer", "Path", "QueryEngine", "s
            "connected_pairs"]
 
 PATH_METRICS = ("widest", "hops")
-_EDGE_CACHE_EPOCHS = 256
 
 
 class QueryError(ConfigError):
@@ -158,6 +157,34 @@ def connected_pairs(city_labels):
     return (idx - run_start).sum(axis=1).astype(np.int64)
 
 
+def _bottleneck_hz(e, sa, sb):
+    """Largest rate r such that the edges of rate >= r join stations sa and sb (None: never).
+
+    Kruskal in decreasing rate with a union-find, stopped as soon as sa and
+    sb meet (the maximum spanning forest holds a widest path of every pair).
+    O(E log E) for the sort, then near-linear in the edges taken.
+    """
+    order = np.argsort(-e.rate_hz, kind="stable")
+    parent = {}
+
+    def find(x):
+        root = x
+        while parent.get(root, root) != root:
+            root = parent[root]
+        while x != root:  # path compression
+            parent[x], x = root, parent.get(x, x)
+        return root
+
+    a, b, rate = e.a[order].tolist(), e.b[order].tolist(), e.rate_hz[order].tolist()
+    for u, v, r in zip(a, b, rate):
+        ru, rv = find(u), find(v)
+        if ru != rv:
+            parent[ru] = rv
+            if find(sa) == find(sb):
+                return r
+    return None
+
+
 class QueryEngine:
     """Exact wait and path queries over the whole trace, computed ahead on demand.
 
@@ -167,6 +194,10 @@ class QueryEngine:
     forecaster : streaming.Forecaster, optional
         The engine to run ahead (a controller's own forecaster: each epoch is
         then computed once for both); by default one of its own.
+    keep_edges_epochs : int
+        Edge lists kept for the most recently computed epochs (a forecaster
+        running L epochs ahead needs L + 1 for paths at the current epoch to
+        come from the cache); older ones are recomputed when asked for.
 
     Notes
     -----
@@ -177,7 +208,7 @@ class QueryEngine:
     is down rules out every window inside it).
     """
 
-    def __init__(self, scenario, forecaster=None):
+    def __init__(self, scenario, forecaster=None, keep_edges_epochs=256):
         self.scenario = scenario
         self.n_epochs = int(scenario.n_epochs)
         self.step_s = float(scenario.step_s)
@@ -191,6 +222,7 @@ class QueryEngine:
         self._labels = np.zeros((self.n_epochs, self.n_stations), dtype)
         self._have = np.zeros(self.n_epochs, bool)
         self._edges = collections.OrderedDict()
+        self.keep_edges_epochs = max(1, int(keep_edges_epochs))
         self._link = None
         self._block = (-1, None)
         self.forecaster = forecaster if forecaster is not None else Forecaster(scenario)
@@ -267,7 +299,7 @@ class QueryEngine:
     def _remember(self, k, edges):
         self._edges[k] = edges
         self._edges.move_to_end(k)
-        while len(self._edges) > _EDGE_CACHE_EPOCHS:
+        while len(self._edges) > self.keep_edges_epochs:
             self._edges.popitem(last=False)
 
     def labels(self, k0, k1):
@@ -374,19 +406,11 @@ class QueryEngine:
         e = self.edges(k)
         n = self.n_stations
         keep = np.ones(len(e), bool)
-        if metric == "widest" and len(e):
-            # largest rate r such that the edges of rate >= r still join sa and sb (binary search)
-            rates = np.unique(e.rate_hz)[::-1]
-            lo, hi = 0, len(rates) - 1
-            if not self._joined(n, e, e.rate_hz >= rates[hi], sa, sb):
+        if metric == "widest":
+            r = _bottleneck_hz(e, sa, sb)
+            if r is None:
                 return Path(k)
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if self._joined(n, e, e.rate_hz >= rates[mid], sa, sb):
-                    hi = mid
-                else:
-                    lo = mid + 1
-            keep = e.rate_hz >= rates[lo]
+            keep = e.rate_hz >= r
         stations = self._bfs_path(n, e, keep, sa, sb)
         if not stations:
             return Path(k)
@@ -399,10 +423,6 @@ class QueryEngine:
     def _graph(n, e, keep):
         a, b = e.a[keep], e.b[keep]
         return coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n, n)).tocsr()
-
-    def _joined(self, n, e, keep, sa, sb):
-        _, comp = connected_components(self._graph(n, e, keep), directed=False)
-        return comp[sa] == comp[sb]
 
     def _bfs_path(self, n, e, keep, sa, sb):
         g = self._graph(n, e, keep)

@@ -68,7 +68,10 @@ class SchedulerApi:
 
     def __init__(self, node):
         self.node = node
-        self.engine = QueryEngine(node.scenario, node.forecaster)
+        lookahead_n = int(node.get_parameter("lookahead_s").value / node.scenario.step_s)
+        # paths at the current epoch from the cache: the forecaster runs lookahead_n epochs ahead
+        self.engine = QueryEngine(node.scenario, node.forecaster,
+                                  keep_edges_epochs=min(node.scenario.n_epochs, lookahead_n + 64))
         self.n_epochs = self.engine.n_epochs
         self.step_s = self.engine.step_s
         self.rejected = 0
