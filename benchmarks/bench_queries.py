@@ -112,6 +112,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--horizon-s", type=float, default=900.0)
     p.add_argument("--rate-hz", type=float, default=20.0)
+    p.add_argument("--repeats", type=int, default=1, help="quiet/loaded pairs, alternated (medians reported)")
     p.add_argument("--json", help="write the numbers here")
     p.add_argument("--client", metavar="OUT", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
@@ -119,19 +120,40 @@ def main(argv=None):
         client(a.rate_hz, a.client)
         return 0
     overrides = [f"time.horizon_s={a.horizon_s:g}", "analysis.windows_s=[1, 10, 60]"]
+    import numpy as np
+
+    runs = {"quiet": [], "loaded": []}
+    lat = {"query_wait": [], "get_path": [], "not_ok": 0}
+    same = True
     with tempfile.TemporaryDirectory(prefix="bench_queries_") as tmp:
-        quiet = _twin(overrides, Path(tmp) / "quiet")
-        lat_path = Path(tmp) / "latency.json"
-        proc = subprocess.Popen([sys.executable, __file__, "--rate-hz", str(a.rate_hz), "--client", str(lat_path)])
-        try:
-            loaded = _twin(overrides, Path(tmp) / "loaded")
-            proc.wait(timeout=120)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-        lat = json.loads(lat_path.read_text())
-    tq, tl = quiet["timing"], loaded["timing"]
+        for rep in range(a.repeats):
+            quiet = _twin(overrides, Path(tmp) / f"quiet{rep}")
+            lat_path = Path(tmp) / f"latency{rep}.json"
+            proc = subprocess.Popen([sys.executable, __file__, "--rate-hz", str(a.rate_hz),
+                                     "--client", str(lat_path)])
+            try:
+                loaded = _twin(overrides, Path(tmp) / f"loaded{rep}")
+                proc.wait(timeout=120)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+            one = json.loads(lat_path.read_text())
+            for key in ("query_wait", "get_path"):
+                lat[key] += one[key]
+            lat["not_ok"] += one["not_ok"]
+            runs["quiet"].append(quiet["timing"])
+            runs["loaded"].append(loaded["timing"])
+            same &= ({k: v for k, v in quiet.items() if k != "timing"}
+                     == {k: v for k, v in loaded.items() if k != "timing"})
+
+    def med(kind, key):
+        return float(np.median([t[key] for t in runs[kind]]))
+
+    tq = {key: med("quiet", key) for key in ("wall_s", "steady_epochs_per_s")}
+    tl = {key: med("loaded", key) for key in ("wall_s", "steady_epochs_per_s")}
     res = {
+        "repeats": a.repeats,
+        "each_steady_epochs_per_s": {k: [t["steady_epochs_per_s"] for t in v] for k, v in runs.items()},
         "config": "baseline", "horizon_s": a.horizon_s, "rate_hz": a.rate_hz, "lookahead_s": 600.0,
         "query_wait_ms": {"n": len(lat["query_wait"]), "p50": _pct(lat["query_wait"], 50),
                           "p99": _pct(lat["query_wait"], 99)},
@@ -140,8 +162,7 @@ def main(argv=None):
         "wall_s": {"quiet": tq["wall_s"], "loaded": tl["wall_s"]},
         "steady_epochs_per_s": {"quiet": tq["steady_epochs_per_s"], "loaded": tl["steady_epochs_per_s"]},
         "slowdown_steady": tq["steady_epochs_per_s"] / tl["steady_epochs_per_s"] - 1.0,
-        "same_summary": {k: v for k, v in quiet.items() if k != "timing"}
-                        == {k: v for k, v in loaded.items() if k != "timing"},
+        "same_summary": same,
         "query_not_ok": lat["not_ok"],
     }
     print(json.dumps(res, indent=2))

@@ -192,3 +192,18 @@ def test_names_ids_and_full_horizon_window(ref):
     assert q.city_index("london") == q.city_index("London") == q.city_names.index("London")
     assert q.city_index(" 0 ") == 0
     assert q.window_epochs(0.0) == 1 and q.window_epochs(120.0) == 120
+
+
+def test_forest_paths_are_widest_for_every_pair(ref):
+    q, sc, edges = ref["engine"], ref["scenario"], ref["edges"]
+    cities = list(range(0, sc.n_cities, 9))
+    for k in (3, 64, sc.n_epochs - 1):
+        paths = q.forest_paths(cities, k)
+        assert len(paths) == len(cities) * (len(cities) - 1) // 2
+        for (a, b), p in paths.items():
+            single = q.path(a, b, k)
+            assert p.connected == single.connected
+            if p.connected:
+                assert p.stations[0] == sc.city_station[a] and p.stations[-1] == sc.city_station[b]
+                _check_path_edges(p, edges[k])
+                assert p.bottleneck_hz == single.bottleneck_hz  # widest; hops may differ

@@ -185,6 +185,26 @@ def _bottleneck_hz(e, sa, sb):
     return None
 
 
+def _spanning_forest(e, n):
+    """(E,) bool: the edges of a maximum spanning forest by rate (Kruskal; ties by edge order)."""
+    order = np.argsort(-e.rate_hz, kind="stable")
+    parent = list(range(int(n)))
+
+    def find(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    keep = np.zeros(len(e), bool)
+    for i, u, v in zip(order.tolist(), e.a[order].tolist(), e.b[order].tolist()):
+        ru, rv = find(u), find(v)
+        if ru != rv:
+            parent[ru] = rv
+            keep[i] = True
+    return keep
+
+
 class QueryEngine:
     """Exact wait and path queries over the whole trace, computed ahead on demand.
 
@@ -418,6 +438,49 @@ class QueryEngine:
         u, v = np.asarray(stations[:-1], np.int64), np.asarray(stations[1:], np.int64)
         idx = np.searchsorted(keys, np.minimum(u, v) * n + np.maximum(u, v))
         return Path(k, stations, e.sat[idx].astype(np.int64).tolist(), e.rate_hz[idx].astype(float).tolist())
+
+    def forest_paths(self, cities, k):
+        """Widest paths of every pair among ``cities`` in G_k from one maximum spanning forest.
+
+        For many pairs at once (an await goal over many cities): one Kruskal
+        pass, then one breadth-first search of the forest per city. Each
+        path's bottleneck is maximal (the cycle property), but among widest
+        paths it is the forest's, not necessarily the one with fewest hops
+        that :meth:`path` returns. O(E log E + m (N + m hops)).
+
+        Returns
+        -------
+        dict
+            ``(i, j) -> Path`` for i < j in ``cities`` order.
+        """
+        k = self.check_epoch(k, "stamp")
+        e = self.edges(k)
+        n = self.n_stations
+        keep = _spanning_forest(e, n)
+        g = self._graph(n, e, keep)
+        keys = e.a.astype(np.int64) * n + e.b
+        out = {}
+        cities = [int(c) for c in cities]
+        for i, ca in enumerate(cities):
+            sa = int(self.city_station[ca])
+            _, pred = breadth_first_order(g, sa, directed=False, return_predecessors=True)
+            for cb in cities[i + 1:]:
+                sb = int(self.city_station[cb])
+                if sa == sb:
+                    out[(ca, cb)] = Path(k, [sa])
+                    continue
+                if pred[sb] < 0:
+                    out[(ca, cb)] = Path(k)
+                    continue
+                st_ = [sb]
+                while st_[-1] != sa:
+                    st_.append(int(pred[st_[-1]]))
+                st_ = st_[::-1]
+                u, v = np.asarray(st_[:-1], np.int64), np.asarray(st_[1:], np.int64)
+                idx = np.searchsorted(keys, np.minimum(u, v) * n + np.maximum(u, v))
+                out[(ca, cb)] = Path(k, st_, e.sat[idx].astype(np.int64).tolist(),
+                                     e.rate_hz[idx].astype(float).tolist())
+        return out
 
     @staticmethod
     def _graph(n, e, keep):

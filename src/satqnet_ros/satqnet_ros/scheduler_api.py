@@ -45,7 +45,9 @@ from satqnet_core.queries import QueryEngine, QueryError
 from . import common
 from .typed_messages import cities_msg
 
-__all__ = ["QOS_SERVICE", "SchedulerApi", "attach"]
+__all__ = ["QOS_SERVICE", "EXACT_PATH_CITIES", "SchedulerApi", "attach"]
+
+EXACT_PATH_CITIES = 12  # goals over more cities get their paths from one spanning forest (pair_paths)
 
 # Requests are kept 100 deep (rclpy's default is 10): a scheduler may have many in flight.
 QOS_SERVICE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -192,12 +194,20 @@ class SchedulerApi:
         return GoalResponse.ACCEPT
 
     def pair_paths(self, ids, k):
-        """The widest path of every pair among ``ids`` in G_k (PairPath messages)."""
+        """The widest path of every pair among ``ids`` in G_k (PairPath messages).
+
+        Up to :data:`EXACT_PATH_CITIES` cities each pair gets :meth:`QueryEngine.path`
+        (widest, then fewest hops, as ``~/get_path``); above, all pairs come from one
+        maximum spanning forest (widest, hops not minimised), so a goal over all
+        cities costs one forest and a search per city, not one search per pair.
+        """
         out = []
         names = self.engine.city_names
+        ids = [int(x) for x in ids]
+        forest = self.engine.forest_paths(ids, k) if len(ids) > EXACT_PATH_CITIES else None
         for i, a in enumerate(ids):
             for b in ids[i + 1:]:
-                p = self.engine.path(int(a), int(b), k)
+                p = forest[(a, b)] if forest is not None else self.engine.path(a, b, k)
                 out.append(PairPath(city_a=names[a], city_b=names[b], connected=p.connected, stations=p.stations,
                                     satellites=p.satellites, rates_hz=p.rates_hz, bottleneck_hz=p.bottleneck_hz))
         return out
