@@ -325,7 +325,7 @@ class QueryEngine:
     def labels(self, k0, k1):
         """(k1-k0, N) station labels of epochs k0..k1-1, computing ahead as needed."""
         k1 = min(int(k1), self.n_epochs)
-        if k1 > self.computed:
+        if k1 > self.computed and not self._have[k0:k1].all():  # (after a reset the labels are still known)
             self.forecaster.advance_to(k1 - 1)
         for k in np.flatnonzero(~self._have[k0:k1]):  # computed before this engine was attached
             e = self.edges(k0 + int(k))

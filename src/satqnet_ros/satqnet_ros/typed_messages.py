@@ -23,7 +23,8 @@ from .messages import FORECAST_DTYPE, FRAME_ID, WAITS_DTYPE, metrics_dtype, up_f
 __all__ = ["metrics_msg", "metrics_row", "waits_msg", "waits_table", "forecast_msg", "forecast_table",
            "cities_msg", "components_msg"]
 
-_WAIT_FIELDS = ("open_down_s", "last_down_s", "mean_wait_s", "up_fraction")
+_WAIT_COLUMNS = ("criterion", "threshold", "window_s", "k", "up", "open_down_s", "last_down_s", "mean_wait_s",
+                 "n_down_runs", "up_fraction")
 
 
 def _header(msg, stamp):
@@ -78,15 +79,10 @@ def metrics_row(msg, criteria=("city", "lcc")):
 def waits_msg(table, stamp):
     """``Waits`` from ``WAITS_DTYPE`` rows."""
     m = _header(Waits(), stamp)
-    entries = []
-    for r in table:
-        e = WaitStatus(criterion=int(r["criterion"]), threshold=float(r["threshold"]),
-                       window_s=float(r["window_s"]), k=int(r["k"]), up=bool(r["up"]),
-                       n_down_runs=int(r["n_down_runs"]))
-        for name in _WAIT_FIELDS:
-            setattr(e, name, float(r[name]))
-        entries.append(e)
-    m.entries = entries
+    cols = [table[name].tolist() for name in _WAIT_COLUMNS]  # plain Python numbers, once per column
+    m.entries = [WaitStatus(criterion=c, threshold=t, window_s=w, k=k, up=bool(u), open_down_s=o, last_down_s=ld,
+                            mean_wait_s=mw, n_down_runs=nr, up_fraction=uf)
+                 for c, t, w, k, u, o, ld, mw, nr, uf in zip(*cols)]
     return m
 
 
