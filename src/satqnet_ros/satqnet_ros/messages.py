@@ -1,9 +1,12 @@
 """numpy record tables <-> sensor_msgs/PointCloud2, sim-time stamps and /clock.
 
-Every satqnet topic is a stamped, typed record table carried in a
-``sensor_msgs/PointCloud2`` (one point = one row; ``height = 1``), so a
-consumer needs one decoder and no custom interface package (std_msgs
-MultiArrays are deprecated since Foxy). The field list is the table's schema:
+The per-epoch bulk tables (satellites, ground_stations, edges,
+metrics/windows, metrics/accumulation) are stamped, typed record tables
+carried in a ``sensor_msgs/PointCloud2`` (one point = one row; ``height =
+1``); the topics schedulers read are satqnet_interfaces messages
+(:mod:`satqnet_ros.typed_messages`, which uses the ``WAITS_DTYPE``,
+``FORECAST_DTYPE`` and ``metrics_dtype`` tables below as its numpy side).
+The field list is the table's schema:
 :func:`to_cloud` derives ``fields``/``point_step`` from a numpy structured
 dtype and copies the rows in one block; :func:`from_cloud` rebuilds the dtype
 from the fields, checks it against the expected one and returns a zero-copy
