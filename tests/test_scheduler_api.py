@@ -355,3 +355,45 @@ def test_example_scheduler_starts_each_request_at_its_first_connected_epoch(ros_
             assert r.start["query"] is not None and r.start["naive"] > r.start["query"]
     assert rep["query"]["served"] >= rep["naive"]["served"] >= 1
     assert rep["both"]["query_mean_latency_s"] < rep["both"]["naive_mean_latency_s"]
+
+
+def test_services_and_action_under_the_events_executor(rclpy_context, tmp_path, batch):
+    # `satqnet twin` spins rclpy's EventsExecutor by default: the action server and services must work there
+    import rclpy
+
+    ex = common.make_executor("events", rclpy_context)
+    if "Events" not in type(ex).__name__:
+        pytest.skip("this rclpy has no EventsExecutor")
+    nodes = [c(context=rclpy_context, parameter_overrides=_params()) for c in (OrbitNode, LinkServiceNode,
+                                                                              ConnectivityNode)]
+    ctl = ControllerNode(context=rclpy_context, parameter_overrides=_params(
+        {"start_paused": True, "out_dir": str(tmp_path / "run")}, sim_time=False))
+    probe = rclpy.create_node("probe", context=rclpy_context)
+    nodes += [ctl, probe]
+    try:
+        for n in nodes:
+            ex.add_node(n)
+        q, names = batch["engine"], batch["engine"].city_names
+        (a, b), = _pairs(batch)[0][:1]
+        qw = probe.create_client(QueryWait, f"{NS}/query_wait", qos_profile=QOS_SERVICE)
+        client = ActionClient(probe, AwaitConnectivity, f"{NS}/await_connectivity")
+        assert spin_until(ex, lambda: qw.service_is_ready() and client.server_is_ready(), DEADLINE_S)
+        f = qw.call_async(_wait_request([names[a], names[b]]))
+        assert spin_until(ex, f.done, DEADLINE_S)
+        expected = q.wait(np.array([a, b]), 1.0, 1, 0)
+        assert f.result().ok and f.result().epoch == expected.epoch
+        fb = []
+        g = client.send_goal_async(AwaitConnectivity.Goal(cities=[names[a], names[b]], threshold=1.0),
+                                   feedback_callback=lambda m: fb.append(m.feedback.epoch))
+        assert spin_until(ex, g.done, DEADLINE_S) and g.result().accepted
+        r = g.result().get_result_async()
+        ctl.paused = False  # the controller's timer publishes epoch 0
+        assert spin_until(ex, r.done, DEADLINE_S)
+        assert r.result().status == GoalStatus.STATUS_SUCCEEDED and r.result().result.epoch == expected.epoch
+        assert fb == list(range(expected.epoch))
+        assert spin_until(ex, ctl.done.done, DEADLINE_S)
+        assert _without_timing(ctl.summary) == batch["summary"]
+    finally:
+        ex.shutdown()
+        for n in nodes:
+            n.destroy_node()
