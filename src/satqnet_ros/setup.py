@@ -25,6 +25,7 @@ NODES = [
     "controller_node",
     "monitor",
     "viz_node",
+    "scheduler_example",
 ]
 VERBS = ["twin", "monitor"]
 

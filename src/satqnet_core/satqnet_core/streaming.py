@@ -152,6 +152,7 @@ class Forecaster:
         self.station_use = StationUse(scenario.station_cities, scenario.city_station, scenario.cities.name)
         self._k0 = -1
         self._pos = None
+        self.edge_hooks = []  # called as hook(k, edges) for every epoch computed (queries.QueryEngine)
         self.reset()
 
     def reset(self):
@@ -178,6 +179,8 @@ class Forecaster:
             e = self.forest.next_epoch
             edges = self.link.edges(self._positions(e))
             self.station_use.push(edges.a, edges.b)
+            for hook in self.edge_hooks:
+                hook(e, edges)
             pairs, lcc = self.forest.push(edges.a, edges.b)
             for ci, value in ((0, pairs), (1, lcc)):
                 for ti in np.flatnonzero(value >= self.need[ci]):

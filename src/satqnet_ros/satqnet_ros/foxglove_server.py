@@ -23,8 +23,7 @@ from pathlib import Path
 from satqnet_core.errors import ConfigError, SatqnetError
 
 from . import common
-from .live import forecast_record, metrics_record
-from .messages import FORECAST_DTYPE, from_cloud
+from .live import forecast_record, forecast_rows, metrics_record, metrics_rows
 from .msgdefs import message_class, message_definition
 from .tap import TopicTap
 
@@ -137,9 +136,9 @@ class FoxgloveServer:
 
             msg = deserialize_message(data, message_class(type_name))
             if topic.endswith("/metrics"):
-                self._metrics.log(json.dumps(metrics_record(from_cloud(msg))), log_time=log_time_ns)
+                self._metrics.log(json.dumps(metrics_record(metrics_rows(msg))), log_time=log_time_ns)
             else:
-                self._forecast.log(json.dumps(forecast_record(from_cloud(msg, FORECAST_DTYPE))), log_time=log_time_ns)
+                self._forecast.log(json.dumps(forecast_record(forecast_rows(msg))), log_time=log_time_ns)
 
     def _flush_resends(self):
         for topic in sorted(self._resend):

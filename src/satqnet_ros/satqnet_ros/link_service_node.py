@@ -30,7 +30,7 @@ def station_table(scenario):
     t["lat_deg"] = st.lat_deg
     t["lon_deg"] = st.lon_deg
     set_ecef_m(t, st.ecef_m)
-    t["city"] = scenario.station_cities
+    t["n_cities"] = scenario.station_cities  # cities this station serves
     return t
 
 

@@ -14,11 +14,11 @@ import numpy as np
 
 from satqnet_core.earth import ecef_to_geodetic
 
-from .messages import (CRITERIA, EDGE_DTYPE, FORECAST_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, ecef_m, from_cloud,
+from .messages import (CRITERIA, EDGE_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, ecef_m, from_cloud,
                        threshold_tag)
 
-__all__ = ["num", "thresholds_of", "metrics_record", "forecast_record", "stations_record", "frame_record",
-           "decode"]
+__all__ = ["num", "thresholds_of", "metrics_rows", "forecast_rows", "metrics_record", "forecast_record",
+           "stations_record", "frame_record", "decode"]
 
 
 def num(x):
@@ -39,6 +39,23 @@ def thresholds_of(names):
         if len(parts) == 3 and parts[0] == "up" and parts[1] in CRITERIA:
             out.setdefault(parts[1], []).append(_theta_of_tag(parts[2]))
     return out
+
+
+def metrics_rows(msg):
+    """The one-row ``metrics`` table of a ``satqnet_interfaces/Metrics`` message."""
+    from .typed_messages import metrics_row
+
+    row = metrics_row(msg)
+    rows = np.zeros(1, row.dtype)
+    rows[0] = row
+    return rows
+
+
+def forecast_rows(msg):
+    """``waits/forecast`` rows of a ``satqnet_interfaces/Forecast`` message."""
+    from .typed_messages import forecast_table
+
+    return forecast_table(msg)
 
 
 def metrics_record(rows):
@@ -65,7 +82,7 @@ def forecast_record(rows):
 def stations_record(rows):
     """``ground_stations`` as lists: lat_deg, lon_deg (rounded to 0.01 deg), cities per station."""
     return {"lat_deg": np.round(rows["lat_deg"], 2).tolist(), "lon_deg": np.round(rows["lon_deg"], 2).tolist(),
-            "city": rows["city"].astype(int).tolist()}
+            "n_cities": rows["n_cities"].astype(int).tolist()}
 
 
 def frame_record(sat_rows, edge_rows, k=None):
@@ -79,10 +96,13 @@ def frame_record(sat_rows, edge_rows, k=None):
             "rate_hz": [float(f"{v:.4g}") for v in edge_rows["rate_hz"].tolist()]}
 
 
-_DTYPES = {"satellites": SATELLITE_DTYPE, "ground_stations": STATION_DTYPE, "edges": EDGE_DTYPE,
-           "waits/forecast": FORECAST_DTYPE}
+_DTYPES = {"satellites": SATELLITE_DTYPE, "ground_stations": STATION_DTYPE, "edges": EDGE_DTYPE}
 
 
 def decode(topic_tail, msg):
-    """Rows of a twin table by its topic (relative to the namespace); metrics: its own dtype."""
+    """Rows of a twin table by its topic (relative to the namespace): PointCloud2 tables, typed metrics/forecast."""
+    if topic_tail == "metrics":
+        return metrics_rows(msg)
+    if topic_tail == "waits/forecast":
+        return forecast_rows(msg)
     return from_cloud(msg, _DTYPES.get(topic_tail))

@@ -1,9 +1,12 @@
 """numpy record tables <-> sensor_msgs/PointCloud2, sim-time stamps and /clock.
 
-Every satqnet topic is a stamped, typed record table carried in a
-``sensor_msgs/PointCloud2`` (one point = one row; ``height = 1``), so a
-consumer needs one decoder and no custom interface package (std_msgs
-MultiArrays are deprecated since Foxy). The field list is the table's schema:
+The per-epoch bulk tables (satellites, ground_stations, edges,
+metrics/windows, metrics/accumulation) are stamped, typed record tables
+carried in a ``sensor_msgs/PointCloud2`` (one point = one row; ``height =
+1``); the topics schedulers read are satqnet_interfaces messages
+(:mod:`satqnet_ros.typed_messages`, which uses the ``WAITS_DTYPE``,
+``FORECAST_DTYPE`` and ``metrics_dtype`` tables below as its numpy side).
+The field list is the table's schema:
 :func:`to_cloud` derives ``fields``/``point_step`` from a numpy structured
 dtype and copies the rows in one block; :func:`from_cloud` rebuilds the dtype
 from the fields, checks it against the expected one and returns a zero-copy
@@ -67,7 +70,7 @@ _XYZ = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
 _XYZ64 = [("x64", "<f8"), ("y64", "<f8"), ("z64", "<f8")]
 SATELLITE_DTYPE = np.dtype(_XYZ + [("shell", "<u4")] + _XYZ64 + [("plane", "<u4"), ("slot", "<u4")])
 STATION_DTYPE = np.dtype(_XYZ + [("id", "<u4")] + _XYZ64 + [("lat_deg", "<f8"), ("lon_deg", "<f8"),
-                                                            ("city", "<u4")])
+                                                            ("n_cities", "<u4")])
 EDGE_DTYPE = np.dtype([("station_a", "<u4"), ("station_b", "<u4"), ("satellite", "<u4"),
                        ("rate_hz", "<f8")])
 WINDOW_DTYPE = np.dtype([("window_s", "<f8"), ("k", "<u4"), ("city_frac", "<f8"), ("lcc_frac", "<f8"),

@@ -30,8 +30,8 @@ import numpy as np
 
 from satqnet_core.errors import SatqnetError
 
-from .live import forecast_record, frame_record, metrics_record, stations_record
-from .messages import EDGE_DTYPE, FORECAST_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, from_cloud
+from .live import forecast_record, forecast_rows, frame_record, metrics_record, metrics_rows, stations_record
+from .messages import EDGE_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, from_cloud
 
 __all__ = ["ViewStore", "ViewServer", "live_source", "mcap_source", "land_grid", "PAGE", "LAND", "DEFAULT_PORT"]
 
@@ -86,17 +86,19 @@ class ViewStore:
         if tail not in ("satellites", "edges", "ground_stations", "metrics", "waits/forecast"):
             return
         from rclpy.serialization import deserialize_message
+        from satqnet_interfaces.msg import Forecast, Metrics
         from sensor_msgs.msg import PointCloud2
 
-        msg = deserialize_message(bytes(data), PointCloud2)
+        msg_type = {"metrics": Metrics, "waits/forecast": Forecast}.get(tail, PointCloud2)
+        msg = deserialize_message(bytes(data), msg_type)
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         with self._lock:
             self.messages += 1
             if tail == "metrics":
                 if len(self.metrics) < _MAX_METRICS:
-                    self.metrics.append(metrics_record(from_cloud(msg)))
+                    self.metrics.append(metrics_record(metrics_rows(msg)))
             elif tail == "waits/forecast":
-                self.forecast = forecast_record(from_cloud(msg, FORECAST_DTYPE))
+                self.forecast = forecast_record(forecast_rows(msg))
             elif tail == "ground_stations":
                 self.stations = from_cloud(msg, STATION_DTYPE).copy()
             else:

@@ -48,7 +48,7 @@ def scene_of_messages(sat_msg, station_msg, edge_msg, rate_range_hz, pair=None):
     sats = from_cloud(sat_msg, SATELLITE_DTYPE)
     st = from_cloud(station_msg, STATION_DTYPE)
     e = from_cloud(edge_msg, EDGE_DTYPE)
-    return build_scene(ecef_m(sats), sats["shell"], ecef_m(st), st["city"], e["station_a"], e["station_b"],
+    return build_scene(ecef_m(sats), sats["shell"], ecef_m(st), st["n_cities"], e["station_a"], e["station_b"],
                        e["satellite"], e["rate_hz"], rate_range_hz, pair)
 
 
