@@ -11,7 +11,7 @@ import importlib
 import sys
 from pathlib import Path
 
-from satqnet_core.cli.args import add_config_args, positive_float
+from satqnet_core.cli.args import add_config_args, positive_float, preflight
 from satqnet_core.errors import SatqnetError
 
 __all__ = ["register_twin", "register_monitor", "cmd_twin", "cmd_monitor"]
@@ -33,6 +33,7 @@ def cmd_twin(args):
     from satqnet_core.scenario import Scenario
 
     cfg = load_config(args.config, args.overrides)  # bad input fails here, before any node starts
+    preflight(cfg, args, "twin", copies=4 if args.processes else 1)
     print(describe_scenario(Scenario.from_config(cfg)))
     _require_rclpy()
     from . import twin

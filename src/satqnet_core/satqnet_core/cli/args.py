@@ -7,7 +7,7 @@ arguments do).
 
 import argparse
 
-__all__ = ["positive_float", "positive_int", "add_config_args", "config_from_args"]
+__all__ = ["positive_float", "positive_int", "add_config_args", "config_from_args", "preflight"]
 
 
 def positive_float(text):
@@ -37,6 +37,9 @@ def add_config_args(p):
     p.add_argument("--config", metavar="FILE", help="run config YAML (default: the embedded config/baseline.yaml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override any config key, e.g. --set time.horizon_s=600 (repeatable)")
+    p.add_argument("--yes", action="store_true",
+                   help="run even when the estimated memory is above the limit (half of this machine's RAM, "
+                        "or $SATQNET_MEMORY_LIMIT_GIB)")
 
 
 def config_from_args(args):
@@ -44,3 +47,14 @@ def config_from_args(args):
     from ..config import load_config
 
     return load_config(args.config, args.overrides)
+
+
+def preflight(cfg, args, verb, copies=1, scope="run"):
+    """The preflight budget of ``cfg`` (:func:`satqnet_core.budget.preflight`) under ``--yes``.
+
+    Called by every verb before it builds a scenario: caps and a memory
+    estimate above the limit end the command with one line (exit 2).
+    """
+    from ..budget import preflight as check
+
+    return check(cfg, verb=verb, yes=getattr(args, "yes", False), copies=copies, scope=scope)

@@ -9,7 +9,7 @@ the pass/fail table. Another benchmark joins by adding an entry.
 import time
 
 from .. import bench
-from .args import add_config_args
+from .args import add_config_args, preflight
 
 __all__ = ["TARGETS", "register", "cmd_bench"]
 
@@ -135,6 +135,7 @@ def cmd_bench(args):
     from ..config import load_config
 
     cfg = load_config(args.config, args.overrides)
+    preflight(cfg, args, "bench")
     names = list(TARGETS) if args.target == "all" else [args.target]
     info = bench.machine_info()
     _say(f"satqnet bench {' '.join(names)}{' --quick' if args.quick else ''}: {info['cpu_count']} CPUs, "

@@ -3,7 +3,7 @@
 import csv
 from pathlib import Path
 
-from .args import add_config_args, config_from_args
+from .args import add_config_args, config_from_args, preflight
 
 __all__ = ["register", "cmd_grid"]
 
@@ -13,6 +13,7 @@ def cmd_grid(args):
     from ..scenario import build_ground
 
     cfg = config_from_args(args)
+    preflight(cfg, args, "grid", scope="ground")
     stations = build_ground(cfg)
     rec = stations.to_records()
     cols = ["id", "lat_deg", "lon_deg", "row", "snapped", "x_m", "y_m", "z_m"]

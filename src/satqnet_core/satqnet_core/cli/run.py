@@ -4,7 +4,7 @@ import sys
 import time
 from pathlib import Path
 
-from .args import add_config_args, config_from_args
+from .args import add_config_args, config_from_args, preflight
 
 __all__ = ["register", "cmd_run", "describe_scenario"]
 
@@ -48,6 +48,7 @@ def cmd_run(args):
     from ..scenario import Scenario
 
     cfg = config_from_args(args)
+    preflight(cfg, args, "run")
     t0 = time.perf_counter()
     scenario = Scenario.from_config(cfg)
     t_build = time.perf_counter() - t0

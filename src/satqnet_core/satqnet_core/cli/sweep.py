@@ -49,8 +49,17 @@ def cmd_sweep(args):
     cached = sum(1 for p in points if store.is_done(p.config_hash))
     per_block = ", ".join(f"{b.name} {sum(1 for p in points if b.name in p.blocks)}" for b in spec.blocks)
     sat_epochs = sum(p.cost for p in points)
+    estimates = _preflight_points(points, args)
     print(f"sweep {spec.name}: {len(points)} configurations ({per_block}); "
           f"{cached} already in {out}; {sat_epochs:.3g} satellite-epochs in all")
+    if estimates:
+        from ..budget import format_bytes, format_duration
+
+        workers = args.workers or _default_workers()
+        top = sorted((e.memory_b for e in estimates), reverse=True)[:workers]
+        print(f"estimated: largest configuration {format_bytes(top[0])}, {format_bytes(sum(top))} with "
+              f"{workers} worker(s) at once; {format_duration(sum(e.time_s for e in estimates) / workers)} "
+              f"of work on {workers} worker(s)")
     if args.dry_run:
         return 0
     outcome = run_sweep(points, out, spec=spec, workers=args.workers, dask=args.dask,
@@ -60,3 +69,27 @@ def cmd_sweep(args):
     if outcome.interrupted:
         return 130
     return 1 if outcome.failed else 0
+
+
+def _default_workers():
+    from ..sweep.runner import _default_workers as workers
+
+    return workers()
+
+
+def _preflight_points(points, args):
+    """Preflight every configuration (caps and memory, :mod:`satqnet_core.budget`), naming the one refused."""
+    from ..budget import BudgetError, preflight
+    from ..errors import ConfigError
+
+    out = []
+    for p in points:
+        where = ", ".join(f"{k}={v!r}" for k, v in p.values.items()) or "the base config"
+        try:
+            out.append(preflight(p.cfg, verb="sweep", yes=args.yes, stream=False))
+        except ConfigError as exc:
+            raise ConfigError(f"{exc.key} (sweep point {where}, block {p.blocks[0]})", exc.value,
+                              exc.allowed) from None
+        except BudgetError as exc:
+            raise BudgetError(f"sweep point {where} (block {p.blocks[0]}): {exc}") from None
+    return out
