@@ -3,16 +3,27 @@
 Parsed with :mod:`ast` and evaluated by a small interpreter: comparisons,
 arithmetic and ``and``/``or``/``not`` over literal numbers, strings and
 booleans; nothing is ever passed to ``eval``.
+
+The interpreter is bounded, so that a filter is refused rather than left to
+hang or to fill the memory: at most :data:`MAX_FILTER_CHARS` characters,
+:data:`MAX_FILTER_NODES` syntax nodes nested :data:`MAX_FILTER_DEPTH` deep,
+exponents of at most :data:`_MAX_EXPONENT`, integers of at most
+:data:`MAX_INT_BITS` bits, strings and tuples of at most
+:data:`MAX_SEQUENCE_LEN` items, and :data:`FILTER_TIME_BUDGET_S` seconds
+per evaluation.
 """
 
 import ast
 import difflib
+import math
 import operator
+import time
 
 from .. import config as config_mod
 from ..errors import ConfigError
 
-__all__ = ["Filter", "parse_filter", "filter_names", "DERIVED_NAMES"]
+__all__ = ["Filter", "parse_filter", "filter_names", "DERIVED_NAMES", "MAX_FILTER_CHARS", "MAX_FILTER_NODES",
+           "MAX_FILTER_DEPTH", "MAX_INT_BITS", "MAX_SEQUENCE_LEN", "FILTER_TIME_BUDGET_S"]
 
 DERIVED_NAMES = ("n_satellites", "n_terminals", "n_planes", "n_epochs")
 
@@ -25,6 +36,39 @@ _CMPOPS = {ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Lt: operator.lt, ast
            ast.Gt: operator.gt, ast.GtE: operator.ge,
            ast.In: lambda a, b: a in b, ast.NotIn: lambda a, b: a not in b}
 _MAX_EXPONENT = 64  # keeps `2 ** 10 ** 10` from hanging the expansion
+MAX_FILTER_CHARS = 2000
+MAX_FILTER_NODES = 500
+MAX_FILTER_DEPTH = 50
+MAX_INT_BITS = 4096  # (((9**64)**64)**64)**64 would need 3.3e7 bits
+MAX_SEQUENCE_LEN = 10_000  # 'a' * 10**10 would need 10 GB
+FILTER_TIME_BUDGET_S = 1.0
+
+
+def _size_error(text, what):
+    return ConfigError("sweep filter", text, f"{what} (a bounded expression: integers of at most {MAX_INT_BITS} "
+                                             f"bits, strings and lists of at most {MAX_SEQUENCE_LEN} items)")
+
+
+def _check_operands(op, left, right, text):
+    """Refuse an operation whose result would pass the size limits, before computing it."""
+    ints = all(isinstance(v, int) and not isinstance(v, bool) for v in (left, right))
+    seq = (str, tuple)
+    if isinstance(op, ast.Pow):
+        if not isinstance(right, (int, float)) or abs(right) > _MAX_EXPONENT:
+            raise ConfigError("sweep filter", text, f"exponents of at most {_MAX_EXPONENT}")
+        if ints and right > 0 and left.bit_length() * right > MAX_INT_BITS:
+            raise _size_error(text, "a power that fits")
+    elif isinstance(op, ast.Mult):
+        if ints and left.bit_length() + right.bit_length() > MAX_INT_BITS:
+            raise _size_error(text, "a product that fits")
+        for a, b in ((left, right), (right, left)):
+            if isinstance(a, seq) and isinstance(b, int) and len(a) * max(b, 0) > MAX_SEQUENCE_LEN:
+                raise _size_error(text, "a repetition that fits")
+    elif isinstance(op, ast.Add):
+        if isinstance(left, seq) and isinstance(right, seq) and len(left) + len(right) > MAX_SEQUENCE_LEN:
+            raise _size_error(text, "a concatenation that fits")
+    elif isinstance(op, ast.Mod) and isinstance(left, str):
+        raise ConfigError("sweep filter", text, "% on numbers only (no string formatting)")
 
 
 def _dotted(node):
@@ -64,12 +108,15 @@ class Filter:
 
     def evaluate(self, names):
         """True when the point given by ``names`` (dotted name -> value) passes."""
+        self._deadline = time.perf_counter() + FILTER_TIME_BUDGET_S
         value = self._eval(self._tree.body, names)
         if not isinstance(value, bool):
             raise ConfigError("sweep filter", self.text, "an expression that yields true or false")
         return value
 
     def _eval(self, node, names):
+        if time.perf_counter() > self._deadline:
+            raise ConfigError("sweep filter", self.text, f"an expression evaluated within {FILTER_TIME_BUDGET_S:g} s")
         if isinstance(node, ast.Constant):
             return node.value
         if isinstance(node, (ast.Tuple, ast.List)):
@@ -81,15 +128,20 @@ class Filter:
                                   f"names defined for every point ({name} is not set on this one)")
             return names[name]
         if isinstance(node, ast.UnaryOp):
-            return _UNARY[type(node.op)](self._eval(node.operand, names))
+            try:
+                return _UNARY[type(node.op)](self._eval(node.operand, names))
+            except TypeError as exc:
+                raise ConfigError("sweep filter", self.text, f"a sign on numbers ({exc})") from None
         if isinstance(node, ast.BinOp):
             left, right = self._eval(node.left, names), self._eval(node.right, names)
-            if isinstance(node.op, ast.Pow) and (not isinstance(right, (int, float)) or abs(right) > _MAX_EXPONENT):
-                raise ConfigError("sweep filter", self.text, f"exponents of at most {_MAX_EXPONENT}")
+            _check_operands(node.op, left, right, self.text)
             try:
-                return _BINOPS[type(node.op)](left, right)
-            except (TypeError, ZeroDivisionError) as exc:
+                value = _BINOPS[type(node.op)](left, right)
+            except (TypeError, ZeroDivisionError, OverflowError, ValueError) as exc:
                 raise ConfigError("sweep filter", self.text, f"arithmetic on numbers ({exc})") from None
+            if isinstance(value, complex) or (isinstance(value, float) and math.isnan(value)):
+                raise ConfigError("sweep filter", self.text, "arithmetic with real results")
+            return value
         if isinstance(node, ast.BoolOp):
             if isinstance(node.op, ast.And):
                 return all(self._eval(v, names) for v in node.values)
@@ -109,6 +161,19 @@ class Filter:
         raise ConfigError("sweep filter", self.text, "comparisons and arithmetic only")  # unreachable after parse
 
 
+def _check_shape(tree, text):
+    """Node count and nesting depth, measured without recursion."""
+    count, stack = 0, [(tree, 1)]
+    while stack:
+        node, depth = stack.pop()
+        count += 1
+        if depth > MAX_FILTER_DEPTH:
+            raise ConfigError("sweep filter", text, f"an expression nested at most {MAX_FILTER_DEPTH} deep")
+        if count > MAX_FILTER_NODES:
+            raise ConfigError("sweep filter", text, f"an expression of at most {MAX_FILTER_NODES} terms")
+        stack.extend((child, depth + 1) for child in ast.iter_child_nodes(node))
+
+
 def _check_node(node, text):
     ok_types = (ast.Expression, ast.Constant, ast.Tuple, ast.List, ast.Name, ast.Attribute, ast.Load,
                 ast.UnaryOp, ast.BinOp, ast.BoolOp, ast.Compare, ast.And, ast.Or,
@@ -125,11 +190,13 @@ def _check_node(node, text):
 
 def _collect_names(node, out):
     """Dotted names of the outermost Name/Attribute chains under ``node``."""
-    if isinstance(node, (ast.Name, ast.Attribute)):
-        out.add(_dotted(node))
-        return
-    for child in ast.iter_child_nodes(node):
-        _collect_names(child, out)
+    stack = [node]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, (ast.Name, ast.Attribute)):
+            out.add(_dotted(node))
+        else:
+            stack.extend(ast.iter_child_nodes(node))
 
 
 def parse_filter(text):
@@ -143,10 +210,15 @@ def parse_filter(text):
     """
     if not isinstance(text, str) or not text.strip():
         raise ConfigError("sweep filter", text, "an expression such as \"n_satellites <= 5000\"")
+    if len(text) > MAX_FILTER_CHARS:
+        raise ConfigError("sweep filter", text, f"an expression of at most {MAX_FILTER_CHARS} characters")
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
         raise ConfigError("sweep filter", text, f"a valid expression ({exc.msg})") from None
+    except (RecursionError, MemoryError):
+        raise ConfigError("sweep filter", text, f"an expression nested at most {MAX_FILTER_DEPTH} deep") from None
+    _check_shape(tree, text)
     _check_node(tree, text)
     names = set()
     _collect_names(tree.body, names)

@@ -19,7 +19,13 @@ from ..config import read_yaml_mapping
 from ..errors import ConfigError
 from .filters import filter_names, parse_filter
 
-__all__ = ["SweepBlock", "SweepSpec", "SweepPoint", "load_sweep", "expand_sweep", "default_out_dir"]
+__all__ = ["SweepBlock", "SweepSpec", "SweepPoint", "load_sweep", "expand_sweep", "default_out_dir",
+           "MAX_AXIS_VALUES", "MAX_SWEEP_COMBINATIONS"]
+
+# Caps checked before anything is expanded: the shipped paper sweep has axes
+# of at most 10 values and 45,600 combinations (33,060 configurations).
+MAX_AXIS_VALUES = 10_000
+MAX_SWEEP_COMBINATIONS = 200_000
 
 MODES = ("product", "zip")
 SWEEP_KEYS = ("name", "description", "base", "set", "mode", "axes", "filters", "blocks")
@@ -35,6 +41,13 @@ class SweepBlock:
     axes: dict
     set: dict = field(default_factory=dict)
     filters: list = field(default_factory=list)
+
+    def size(self):
+        """Number of combinations, computed without expanding them."""
+        lengths = [len(v) for v in self.axes.values()]
+        if not lengths:
+            return 1
+        return min(lengths) if self.mode == "zip" else math.prod(lengths)
 
     def combinations(self):
         """Config-key -> value dicts of the block, in axis order (last axis fastest).
@@ -127,7 +140,11 @@ def _expand_range(name, spec):
     start, stop, step = spec["start"], spec["stop"], spec["step"]
     if not (_number(start) and _number(stop) and _number(step)) or step <= 0 or stop < start:
         raise ConfigError(f"sweep axis {name}", spec, allowed)
-    n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    count = (stop - start) / step
+    if not math.isfinite(count) or count + 1 > MAX_AXIS_VALUES:
+        raise ConfigError(f"sweep axis {name}", spec,
+                          f"a range of at most {MAX_AXIS_VALUES} values (this step gives {count + 1:.3g})")
+    n = int(math.floor(count + 1e-9)) + 1
     if all(isinstance(v, int) for v in (start, stop, step)):
         return [start + i * step for i in range(n)]
     # Rounded so that 0.1-steps give 0.3, not 0.30000000000000004 (hash-stable).
@@ -153,6 +170,9 @@ def _parse_axes(axes, where):
             raise ConfigError(f"sweep axis {name}", spec, allowed)
         if not values:
             raise ConfigError(f"sweep axis {name}", spec, "a non-empty list of values or {start, stop, step}")
+        if len(values) > MAX_AXIS_VALUES:
+            raise ConfigError(f"sweep axis {name}", f"<list of {len(values)} values>",
+                              f"at most {MAX_AXIS_VALUES} values per axis")
         if len(keys) > 1:
             for v in values:
                 if not isinstance(v, list) or len(v) != len(keys):
@@ -281,6 +301,11 @@ def load_sweep(path, base=None):
     names = [b.name for b in blocks]
     if len(set(names)) != len(names):
         raise ConfigError("sweep.blocks", names, "distinct block names")
+    sizes = {b.name: b.size() for b in blocks}
+    if sum(sizes.values()) > MAX_SWEEP_COMBINATIONS:
+        raise ConfigError("sweep axes", {n: f"{v:.3g}" for n, v in sizes.items()},
+                          f"at most {MAX_SWEEP_COMBINATIONS} combinations in all, before filters "
+                          f"(these axes give {sum(sizes.values()):.3g})")
     return SweepSpec(name=name, path=path.resolve(), base_path=base_path,
                      set=_parse_set(raw.get("set"), "sweep"), blocks=blocks,
                      filters=_parse_filters(raw.get("filters"), "sweep"),
