@@ -172,8 +172,8 @@ def test_local_backend_reports_a_dead_worker_and_keeps_going():
         fut = backend.submit(_exit_worker, point, b"")
         [(done, result)] = backend.completed([fut])
         assert done is fut
-        assert result["error"]["type"] == "BrokenProcessPool"
-        fut = backend.submit(_echo, point, b"abc")  # a fresh pool after the broken one
+        assert result["error"]["type"] == "WorkerDied" and "status 3" in result["error"]["message"]
+        fut = backend.submit(_echo, point, b"abc")  # a fresh worker replaces the dead one
         assert backend.completed([fut]) == [(fut, {"summary": {"k": 1}, "bytes": 3})]
     finally:
         backend.close()

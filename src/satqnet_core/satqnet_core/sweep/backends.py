@@ -78,55 +78,160 @@ def _watch_driver(driver_pid):
     threading.Thread(target=watch, name="satqnet-driver-watch", daemon=True).start()
 
 
+def _worker_main(conn, driver_pid):
+    """A local worker: run the tasks the driver sends over ``conn`` until told to stop.
+
+    SIGINT is ignored: Ctrl-C reaches the whole process group, and it is the
+    driver that decides what an interrupt means (it stops the workers).
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _watch_driver(driver_pid)
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        task, cfg, cities_bytes = msg
+        conn.send(task(cfg, cities_bytes))
+
+
+def _died(exitcode):
+    """The error record of a configuration whose worker process ended without a result."""
+    import signal
+
+    if exitcode is not None and exitcode < 0:
+        try:
+            how = f"was killed by signal {-exitcode} ({signal.Signals(-exitcode).name})"
+        except ValueError:
+            how = f"was killed by signal {-exitcode}"
+    else:
+        how = f"exited with status {exitcode}"
+    return {"error": {"type": "WorkerDied",
+                      "message": f"the worker process running this configuration {how} (out of memory?); "
+                                 f"no other configuration was affected",
+                      "traceback": ""}}
+
+
+class _LocalTask:
+    """Handle of one configuration on one worker (what :meth:`LocalBackend.submit` returns)."""
+
+    __slots__ = ("worker", "pid")
+
+    def __init__(self, worker):
+        self.worker = worker
+        self.pid = worker.process.pid
+
+
+class _Worker:
+    def __init__(self, ctx):
+        parent, child = ctx.Pipe(duplex=True)
+        self.conn = parent
+        self.process = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
+                                   name="satqnet-sweep-worker")
+        self.process.start()
+        child.close()
+        self.task = None
+
+    def stop(self, kill=False):
+        try:
+            if kill:
+                self.process.kill()
+            else:
+                self.conn.send(None)
+        except (OSError, ValueError, BrokenPipeError):
+            pass
+        self.process.join(timeout=None if not kill else 5)
+        self.conn.close()
+
+
 class LocalBackend:
-    """concurrent.futures process pool (forkserver, else spawn): no fork of a threaded driver."""
+    """Local worker processes (forkserver, else spawn), one pipe each.
+
+    Each configuration runs on a worker of its own, and the driver knows
+    which: a worker that dies (``kill -9``, the kernel's OOM killer, a
+    crash in compiled code) fails only the configuration it was running,
+    and is replaced; the others in flight are not touched (a
+    ``concurrent.futures`` pool breaks as a whole and fails them all).
+    """
 
     def __init__(self, workers):
-        self.workers = workers
-        self.window = workers
-        self._pool = None
-        self.broken = False
-        self._start()
-
-    def _start(self):
-        from concurrent.futures import ProcessPoolExecutor
-
-        self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=_mp_context(),
-                                         initializer=_watch_driver, initargs=(os.getpid(),))
-        self.broken = False
+        self.workers = int(workers)
+        self.window = self.workers
+        self._ctx = _mp_context()
+        self._idle = []
+        self._busy = {}  # _LocalTask -> _Worker
 
     def describe(self):
         return f"{self.workers} local worker process(es)"
 
     def submit(self, task, point, cities_bytes):
-        return self._pool.submit(task, point.cfg, cities_bytes)
+        if len(self._busy) >= self.workers:
+            raise RuntimeError("LocalBackend.submit: every worker is busy (window exceeded)")
+        worker = self._idle.pop() if self._idle else _Worker(self._ctx)
+        handle = _LocalTask(worker)
+        try:
+            worker.conn.send((task, point.cfg, cities_bytes))
+        except (OSError, BrokenPipeError):
+            pass  # the worker is already gone: completed() reports it
+        worker.task = handle
+        self._busy[handle] = worker
+        return handle
 
     def completed(self, futures):
-        from concurrent.futures import FIRST_COMPLETED, wait
+        from multiprocessing.connection import wait
 
-        done, _ = wait(list(futures), return_when=FIRST_COMPLETED)
-        results = [(fut, self._result(fut)) for fut in done]
-        # A dead worker breaks the whole pool: later tasks need a fresh one.
-        if self.broken:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._start()
-        return results
+        handles = [f for f in futures if f in self._busy]
+        if not handles:
+            return []
+        waitables = {}
+        for h in handles:
+            w = self._busy[h]
+            waitables[w.conn] = h
+            waitables[w.process.sentinel] = h
+        ready = wait(list(waitables))
+        done = {}
+        for obj in ready:
+            h = waitables[obj]
+            if h in done:
+                continue
+            w = self._busy[h]
+            result = None
+            if w.conn.poll():
+                try:
+                    result = w.conn.recv()
+                except (EOFError, OSError):
+                    result = None
+            if result is not None:
+                done[h] = result
+                self._busy.pop(h)
+                w.task = None
+                self._idle.append(w)
+            else:
+                # no result and the pipe is closed or the process ended: it died
+                w.process.join(timeout=10)
+                if w.process.exitcode is None:
+                    w.process.kill()
+                    w.process.join(timeout=10)
+                done[h] = _died(w.process.exitcode)
+                self._busy.pop(h)
+                w.conn.close()
+        return list(done.items())
 
-    def _result(self, fut):
-        from concurrent.futures.process import BrokenProcessPool
-
-        try:
-            return fut.result()
-        except BrokenProcessPool as exc:
-            self.broken = True
-            return {"error": {"type": "BrokenProcessPool",
-                              "message": f"a worker process died while this configuration was in flight ({exc})",
-                              "traceback": ""}}
+    def worker_pid(self, handle):
+        """The pid of the worker process running ``handle`` (for tests and diagnostics)."""
+        return handle.pid
 
     def close(self, cancel=False):
-        if self._pool is not None:
-            self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
-            self._pool = None
+        for w in list(self._busy.values()):
+            w.stop(kill=True)  # a result nobody will read: stop at once
+        self._busy.clear()
+        for w in self._idle:
+            w.stop(kill=cancel)
+        self._idle.clear()
 
 
 class DaskBackend:
