@@ -8,6 +8,7 @@ ROS controller node alike.
 import json
 import math
 import os
+import shutil
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import numpy as np
 
 from . import __version__
 from .config import config_hash, dump_config
+from .errors import ConfigError
 from .stats import series_summary
 from .waits import waits_summary
 
@@ -25,6 +27,7 @@ __all__ = [
     "epochs_table",
     "write_epochs_parquet",
     "RunDir",
+    "RunDirError",
     "default_run_dir",
     "format_summary_table",
 ]
@@ -126,9 +129,59 @@ def write_epochs_parquet(trace, path):
 
 
 def default_run_dir(cfg, root="runs"):
-    """``runs/<UTC timestamp>-<config hash>``."""
+    """A new, empty ``runs/<UTC timestamp>-<config hash>`` directory, claimed for this run.
+
+    The directory is created here (``mkdir`` is atomic), so two runs of the
+    same config started in the same second get distinct directories: the
+    second is ``...-<config hash>-2`` (then ``-3``, ...).
+    """
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    return Path(root) / f"{stamp}-{config_hash(cfg)}"
+    root = Path(root)
+    _make_dirs(root, "--out")
+    name = f"{stamp}-{config_hash(cfg)}"
+    for i in range(1, 10_000):
+        path = root / (name if i == 1 else f"{name}-{i}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise RunDirError("--out", str(path), f"a directory that can be created ({_os_reason(exc)})") from None
+    raise RunDirError("--out", str(root / name), "a free run directory name (10000 runs in one second?)")
+
+
+class RunDirError(ConfigError):
+    """A run directory that cannot be used: a file, unwritable, or a finished run (one line)."""
+
+
+def _os_reason(exc):
+    return exc.strerror or type(exc).__name__
+
+
+def _make_dirs(path, option):
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise RunDirError(option, str(path), "a directory (this is a file)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise RunDirError(option, str(path), "a directory (a file is in the way)") from None
+    except OSError as exc:
+        raise RunDirError(option, str(path), f"a directory that can be created ({_os_reason(exc)})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise RunDirError(option, str(path), "a writable directory (permission denied)")
+
+
+def _write_atomic(path, text):
+    """Write ``text`` to ``path`` through a temporary file and a rename (never half a file)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
 
 
 class RunDir:
@@ -137,28 +190,78 @@ class RunDir:
     ``INCOMPLETE`` is written first and removed only after ``summary.json``
     is in place (written to a temporary name and renamed), so an interrupted
     run never leaves a summary that looks complete.
+
+    A directory holding a finished run (a ``summary.json``) is never
+    overwritten unless ``force``; then its old outputs are removed, after
+    ``INCOMPLETE`` is written and before the new config is, so that an
+    interrupted rerun never leaves the old summary next to the new config.
+    A directory that is not empty and not a satqnet run directory is
+    refused likewise.
+
+    Raises
+    ------
+    RunDirError
+        ``path`` is a file, cannot be created or written, or holds a
+        finished run (without ``force``).
     """
 
     MARKER = "INCOMPLETE"
+    OUTPUTS = ("summary.json", "epochs.parquet", "config.resolved.yaml")
 
-    def __init__(self, path, cfg):
+    def __init__(self, path, cfg, force=False, option="--out"):
         self.path = Path(path)
-        self.path.mkdir(parents=True, exist_ok=True)
-        (self.path / self.MARKER).write_text("run started; no summary yet\n")
-        (self.path / "config.resolved.yaml").write_text(dump_config(cfg))
+        self.check(self.path, force, option)
+        _make_dirs(self.path, option)
+        try:
+            (self.path / self.MARKER).write_text("run started; no summary yet\n")
+            for name in self.OUTPUTS:
+                (self.path / name).unlink(missing_ok=True)
+            shutil.rmtree(self.path / "plots", ignore_errors=True)
+            _write_atomic(self.path / "config.resolved.yaml", dump_config(cfg))
+        except OSError as exc:
+            raise RunDirError(option, str(self.path), f"a writable directory ({_os_reason(exc)})") from None
+
+    @classmethod
+    def check(cls, path, force=False, option="--out"):
+        """Refuse ``path`` as a run directory now, before any work (see the class); writes nothing."""
+        path = Path(path)
+        if path.exists() and not path.is_dir():
+            raise RunDirError(option, str(path), "a directory (this is a file)")
+        parent = next((p for p in [path, *path.parents] if p.exists()), None)
+        if parent is not None and (not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK)):
+            raise RunDirError(option, str(path), f"a writable directory ({parent} is not a writable directory)")
+        if not path.is_dir() or force:
+            return
+        if (path / "summary.json").exists():
+            old = _summary_hash(path / "summary.json")
+            raise RunDirError(option, str(path),
+                              f"a new or unfinished run directory (it holds a finished run"
+                              f"{f' of config {old}' if old else ''}; choose another --out or pass --force "
+                              f"to replace it)")
+        known = {cls.MARKER, *cls.OUTPUTS, "plots"}
+        foreign = sorted(p.name for p in path.iterdir() if p.name not in known and not p.name.startswith("."))
+        if foreign:
+            raise RunDirError(option, str(path),
+                              f"an empty or run directory (it holds {len(foreign)} other entries, e.g. "
+                              f"{foreign[0]!r}; pass --force to write into it)")
 
     def mark_interrupted(self, reason):
         (self.path / self.MARKER).write_text(f"run interrupted: {reason}\n")
 
     def write_summary(self, summary):
-        tmp = self.path / "summary.json.tmp"
-        tmp.write_text(summary_json(summary))
-        os.replace(tmp, self.path / "summary.json")
+        _write_atomic(self.path / "summary.json", summary_json(summary))
 
     def finish(self):
         marker = self.path / self.MARKER
         if marker.exists():
             marker.unlink()
+
+
+def _summary_hash(path):
+    try:
+        return str(json.loads(Path(path).read_text()).get("config_hash") or "")
+    except (OSError, ValueError, AttributeError):
+        return ""
 
 
 def _fmt(v, unit="s"):

@@ -6,8 +6,11 @@ arguments do).
 """
 
 import argparse
+import os
+from pathlib import Path
 
-__all__ = ["positive_float", "positive_int", "add_config_args", "config_from_args", "preflight"]
+__all__ = ["positive_float", "positive_int", "add_config_args", "config_from_args", "preflight", "out_dir",
+           "out_file"]
 
 
 def positive_float(text):
@@ -58,3 +61,24 @@ def preflight(cfg, args, verb, copies=1, scope="run"):
     from ..budget import preflight as check
 
     return check(cfg, verb=verb, yes=getattr(args, "yes", False), copies=copies, scope=scope)
+
+
+def out_dir(path, option="--out"):
+    """``path`` as an output directory, created now; a file or an unwritable path is one line (exit 2)."""
+    from ..results import _make_dirs
+
+    _make_dirs(path, option)
+    return Path(path)
+
+
+def out_file(path, option="--out"):
+    """``path`` as an output file whose folder is created now; a directory or an unwritable path is one line."""
+    from ..results import RunDirError, _make_dirs
+
+    path = Path(path)
+    if path.is_dir():
+        raise RunDirError(option, str(path), "a file path (this is a directory)")
+    _make_dirs(path.parent if str(path.parent) else Path("."), option)
+    if path.exists() and not os.access(path, os.W_OK):
+        raise RunDirError(option, str(path), "a writable file (permission denied)")
+    return path

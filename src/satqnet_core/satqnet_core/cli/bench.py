@@ -9,7 +9,7 @@ the pass/fail table. Another benchmark joins by adding an entry.
 import time
 
 from .. import bench
-from .args import add_config_args, preflight
+from .args import add_config_args, out_file, preflight
 
 __all__ = ["TARGETS", "register", "cmd_bench"]
 
@@ -136,6 +136,8 @@ def cmd_bench(args):
 
     cfg = load_config(args.config, args.overrides)
     preflight(cfg, args, "bench")
+    out_file(args.out)
+    out_file(args.plot, "--plot")
     names = list(TARGETS) if args.target == "all" else [args.target]
     info = bench.machine_info()
     _say(f"satqnet bench {' '.join(names)}{' --quick' if args.quick else ''}: {info['cpu_count']} CPUs, "

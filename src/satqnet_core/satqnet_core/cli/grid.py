@@ -3,7 +3,7 @@
 import csv
 from pathlib import Path
 
-from .args import add_config_args, config_from_args, preflight
+from .args import add_config_args, config_from_args, out_file, preflight
 
 __all__ = ["register", "cmd_grid"]
 
@@ -14,11 +14,10 @@ def cmd_grid(args):
 
     cfg = config_from_args(args)
     preflight(cfg, args, "grid", scope="ground")
+    out = out_file(args.out)
     stations = build_ground(cfg)
     rec = stations.to_records()
     cols = ["id", "lat_deg", "lon_deg", "row", "snapped", "x_m", "y_m", "z_m"]
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)

@@ -6,7 +6,7 @@ Listed in :data:`satqnet_core.cli.VERBS`; the work is in
 
 import argparse
 
-from .args import positive_float
+from .args import out_dir, positive_float
 
 __all__ = ["register", "cmd_report"]
 
@@ -60,7 +60,11 @@ def cmd_report(args):
                          station_map=args.station_map, dpi=args.dpi)
     if not args.snap_counts:
         opts.snap_alphas = ()
-    out = Path(args.out) if args.out else Path(args.results) / "report"
+    from ..errors import ConfigError
+
+    if not Path(args.results).is_dir():
+        raise ConfigError("RESULTS", args.results, "a sweep output directory (holding results/)")
+    out = out_dir(Path(args.out) if args.out else Path(args.results) / "report")
     md = write_report(args.results, out, opts)
     print(f"report: {md} (and report.html, {len(list((out / 'figures').glob('*.png')))} figures, "
           f"CSV in {out / 'data'})")

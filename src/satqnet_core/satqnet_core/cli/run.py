@@ -49,12 +49,14 @@ def cmd_run(args):
 
     cfg = config_from_args(args)
     preflight(cfg, args, "run")
+    if args.out:
+        RunDir.check(args.out, force=args.force)  # a bad --out fails now, not after the scenario
     t0 = time.perf_counter()
     scenario = Scenario.from_config(cfg)
     t_build = time.perf_counter() - t0
     print(describe_scenario(scenario))
     out = Path(args.out) if args.out else default_run_dir(cfg)
-    run_dir = RunDir(out, cfg)
+    run_dir = RunDir(out, cfg, force=args.force)
     bar = _Progress(scenario.n_epochs, "sim epochs", disable=args.quiet)
     try:
         result = run_config(cfg, progress=bar, scenario=scenario)
@@ -87,6 +89,8 @@ def register(sub):
     p = sub.add_parser("run", help="run one simulation (default: the baseline) and write a run directory")
     add_config_args(p)
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC timestamp>-<config hash>)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a finished run in --out (by default a finished run is never overwritten)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)

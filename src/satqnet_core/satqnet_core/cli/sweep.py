@@ -6,7 +6,7 @@ Listed in :data:`satqnet_core.cli.VERBS`; the work is in
 
 import sys
 
-from .args import add_config_args, positive_int
+from .args import add_config_args, out_dir, positive_int
 
 __all__ = ["register", "cmd_sweep"]
 
@@ -45,6 +45,8 @@ def cmd_sweep(args):
     spec = load_sweep(args.sweep_file, base=args.config)
     points = expand_sweep(spec, args.overrides)
     out = Path(args.out) if args.out else default_out_dir(spec)
+    if out.exists() or not args.dry_run:
+        out_dir(out)
     store = ResultStore(out)
     cached = sum(1 for p in points if store.is_done(p.config_hash))
     per_block = ", ".join(f"{b.name} {sum(1 for p in points if b.name in p.blocks)}" for b in spec.blocks)
