@@ -26,9 +26,19 @@ __all__ = ["main", "build_parser", "VERBS", "positive_float", "positive_int"]
 VERBS = (grid, run, sweep, report, bench)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line (exit 2), like every other input error."""
+
+    def error(self, message):
+        message = " ".join(str(message).split())
+        if len(message) > 400:
+            message = message[:200] + " ... " + message[-150:]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser():
     """The ``satqnet`` parser: the core :data:`VERBS`, then the entry-point verbs."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="satqnet",
         description="Digital twin and design-space simulator for satellite-serviced quantum-network backbones.")
     parser.add_argument("--version", action="version", version=f"satqnet {__version__}")
