@@ -43,7 +43,19 @@ REFUSED = [
     ("bench", ["constellation.planes=1e9"], "estimated peak memory"),
 ]
 
-_CHILD = textwrap.dedent("""
+# Peak RSS of this process image. VmHWM, not ru_maxrss: Linux carries ru_maxrss over
+# execve, so a child of a large pytest process would report its parent's peak.
+_PEAK = textwrap.dedent("""
+    def peak_kib():
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+        import resource
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+""")
+
+_CHILD = _PEAK + textwrap.dedent("""
     import contextlib, io, json, os, resource, sys, time
     from satqnet_core import cli
     cases = json.loads(sys.argv[1])
@@ -62,7 +74,7 @@ _CHILD = textwrap.dedent("""
             except SystemExit as exc:
                 rc = exc.code
         out.append({"rc": rc, "stderr": err.getvalue(), "wall_s": time.perf_counter() - t0})
-    print(json.dumps({"cases": out, "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+    print(json.dumps({"cases": out, "maxrss_kib": peak_kib()}))
 """)
 
 
@@ -202,7 +214,7 @@ def test_paper_sweep_extremes_pass_preflight():
         preflight(load_config(overrides=over), limit_b=4 * GIB, stream=False)
 
 
-_MEASURE = textwrap.dedent("""
+_MEASURE = _PEAK + textwrap.dedent("""
     import json, resource, sys
     from satqnet_core.config import load_config
     from satqnet_core.budget import estimate
@@ -210,7 +222,7 @@ _MEASURE = textwrap.dedent("""
     cfg = load_config(overrides=json.loads(sys.argv[1]))
     est = estimate(cfg)
     run_config(cfg)
-    print(json.dumps({"estimate_b": est.memory_b, "maxrss_b": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+    print(json.dumps({"estimate_b": est.memory_b, "maxrss_b": peak_kib() * 1024}))
 """)
 
 

@@ -2,7 +2,7 @@
 
 import contextlib
 import io
-import resource
+import tracemalloc
 
 import pytest
 
@@ -34,19 +34,25 @@ HOSTILE = [
 ]
 
 
-def _maxrss_b():
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+@contextlib.contextmanager
+def _peak_allocations(limit_b=100 * 2**20):
+    """Assert that the block's Python allocations peak below ``limit_b`` (tracemalloc)."""
+    tracemalloc.start()
+    try:
+        yield
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < limit_b, peak
 
 
 @pytest.mark.parametrize("text,word", HOSTILE[:-2] + HOSTILE[-1:])
 def test_hostile_filters_are_refused_in_one_line(text, word):
-    before = _maxrss_b()
-    with pytest.raises(ConfigError) as exc:
+    with _peak_allocations(), pytest.raises(ConfigError) as exc:
         parse_filter(text).evaluate(NAMES)
     msg = str(exc.value)
     assert "\n" not in msg and len(msg) < 600 and msg.startswith("sweep filter = ")
     assert word in msg, msg
-    assert _maxrss_b() - before < 200 * 2**20
 
 
 def test_bounded_filters_still_compute():
@@ -70,20 +76,18 @@ def _sweep(tmp_path, body):
 
 
 def test_tiny_range_step_is_refused_before_expanding(tmp_path):
-    before = _maxrss_b()
-    rc, lines = _sweep(tmp_path, "axes:\n  ground.alpha: {start: 0, stop: 1, step: 1.0e-12}\n")
+    with _peak_allocations():
+        rc, lines = _sweep(tmp_path, "axes:\n  ground.alpha: {start: 0, stop: 1, step: 1.0e-12}\n")
     assert rc == 2 and len(lines) == 1 and "at most 10000 values" in lines[0], lines
-    assert _maxrss_b() - before < 200 * 2**20
 
 
 def test_three_1000_value_axes_are_refused_by_size(tmp_path):
     body = ("axes:\n  ground.alpha: {start: 0, stop: 0.999, step: 0.001}\n"
             "  ground.d_eq_km: {start: 100, stop: 1099, step: 1}\n"
             "  constellation.altitude_km: {start: 500, stop: 1499, step: 1}\n")
-    before = _maxrss_b()
-    rc, lines = _sweep(tmp_path, body)
+    with _peak_allocations():
+        rc, lines = _sweep(tmp_path, body)
     assert rc == 2 and len(lines) == 1 and "combinations" in lines[0] and "1e+09" in lines[0], lines
-    assert _maxrss_b() - before < 200 * 2**20
     assert not (tmp_path / "out").exists()
 
 

@@ -49,6 +49,7 @@ satellite), + the ground build) is an order of magnitude (within ~3x):
 the baseline estimate is 40 s against 21-30 s measured.
 """
 
+import functools
 import math
 import os
 import sys
@@ -227,14 +228,24 @@ def lattice_size(ground):
         overlapping boxes once per box (an upper estimate). O(rows) time
         and memory, never O(points).
     """
+    regions = ground.get("regions")
+    key = (float(ground["alpha"]), float(ground["d_eq_km"]), float(ground["row_spacing_deg"]),
+           float(ground["min_spacing_km"]),
+           tuple(tuple(float(v) for v in box) for box in regions) if regions else None)
+    return _lattice_size(*key)
+
+
+@functools.lru_cache(maxsize=4096)
+def _lattice_size(alpha, d_eq_km, row_spacing_deg, min_spacing_km, boxes):
+    # a sweep preflights every point: the lattice of each ground setting is sized once
     import numpy as np
 
-    rs = float(ground["row_spacing_deg"])
+    ground = {"alpha": alpha, "d_eq_km": d_eq_km, "min_spacing_km": min_spacing_km}
+    rs = row_spacing_deg
     j, weight = _row_latitudes(rs)
     lat = np.clip(j * rs, -90.0, 90.0)
     n = _row_counts(lat, ground)
     points = float(n.sum() * weight)
-    boxes = ground.get("regions")
     if boxes:
         frac = np.zeros_like(n)
         for lat_lo, lat_hi, lon_lo, lon_hi in boxes:
@@ -253,9 +264,18 @@ def lattice_size(ground):
 
 def _snap_cached(cfg):
     """Whether the snapped station set of ``cfg`` is in the disk cache (no land mask to load)."""
+    g = cfg["ground"]
+    regions = g.get("regions")
+    return _snap_cached_key(g["alpha"], g["d_eq_km"], g["row_spacing_deg"], g["min_spacing_km"], g["land"],
+                            g["snap_radius_km"], tuple(map(tuple, regions)) if regions else None)
+
+
+@functools.lru_cache(maxsize=4096)
+def _snap_cached_key(alpha, d_eq_km, row_spacing_deg, min_spacing_km, land, snap_radius_km, regions):
     from . import ground as ground_mod
 
-    g = cfg["ground"]
+    g = {"alpha": alpha, "d_eq_km": d_eq_km, "row_spacing_deg": row_spacing_deg, "min_spacing_km": min_spacing_km,
+         "land": land, "snap_radius_km": snap_radius_km, "regions": [list(b) for b in regions] if regions else None}
     try:
         cache = ground_mod._cache_dir()
         if cache is None:
