@@ -200,6 +200,7 @@ def test_valid_runs_pass_preflight(source):
         cfgs = [p.cfg for p in expand_sweep(load_sweep(config_dir() / "sweeps" / "paper-lite.yaml"))]
     for cfg in cfgs:
         preflight(cfg, limit_b=4 * GIB, stream=False)
+        assert "plots" in preflight(cfg, limit_b=4 * GIB, stream=False, plots=True).terms
         # even without the snapped-station cache (the 1.4 GB land mask counted)
         est = estimate(cfg)
         assert est.memory_b < 4 * GIB

@@ -34,19 +34,27 @@ term               model
 ``trace``          per-epoch series, windows and accumulation tables and their
                    copies: 8 B x K x (2 (5 + 2 windows + 2 thresholds) + 8)
 ``summary``        per wait entry 3 kB + 300 B x phase bins (JSON lists)
+``plots``          ``satqnet run`` without ``--no-plots``: the station map draws
+                   the land mask (1.4 GB, once per process) + 64 B x K
 =================  ==========================================================
 
-Calibration (``satqnet run`` peak RSS, 2-core machine): the baseline
-measures 0.30 GB with the snapped stations cached (estimate 0.34 GB) and
-1.44 GB without (estimate 1.76 GB); 21600 satellites at 100 km 0.23 GB for
-600 epochs (estimate 0.43 GB); ``ground.d_eq_km=0.01`` (floored at
-``min_spacing_km`` 50: 9816 stations) 1.51 GB (estimate 1.73 GB); a
-15-million-point ``land: none`` lattice 1.96 GB to build (estimate 2.4 GB). Every term is an upper estimate: the model
-refuses too early rather than too late, and ``--yes`` overrides it.
+Calibration (peak RSS, 2-core machine): the baseline's engine and summary
+(:func:`satqnet_core.run.run_config`) measure 0.30 GB with the snapped
+stations cached (estimate 0.32 GB) and 1.44 GB without (estimate 1.72 GB);
+``satqnet run`` of the baseline with its plots 1.32 GB (estimate 1.72 GB);
+21600 satellites at 100 km for 600 epochs 0.23 GB (estimate 0.41 GB);
+``ground.d_eq_km=0.01`` (floored at ``min_spacing_km`` 50: 9816 stations)
+1.51 GB (estimate 1.73 GB); building a 15-million-point ``land: none``
+lattice 1.96 GB (estimate 2.4 GB). Every term is an upper estimate: the
+model refuses too early rather than too late, and ``--yes`` overrides it.
+``tests/test_budget.py`` checks that a measured run stays below its
+estimate and within a factor 3 of it.
 
 The time model (engine ~ K x S x (3e-7 s + 8e-8 s x candidates per
-satellite), + the ground build) is an order of magnitude (within ~3x):
-the baseline estimate is 40 s against 21-30 s measured.
+satellite), + the ground build and the land mask's 12 s) is an order of
+magnitude, within ~3x: the baseline estimate is 27 s against 21-30 s
+measured; 21600 satellites at 100 km for 1e7 s give 19 h against the
+issue's 8 h 50 min ETA.
 """
 
 import functools
@@ -306,7 +314,7 @@ def _pairs_per_satellite(policy, t):
     return t * (t - 1) // 2 if policy == "bpc" else max(2 * (t - 1), 0)
 
 
-def estimate(cfg, copies=1, scope="run"):
+def estimate(cfg, copies=1, scope="run", plots=False):
     """Estimated peak memory and wall time of running ``cfg`` (module docstring).
 
     Parameters
@@ -318,6 +326,9 @@ def estimate(cfg, copies=1, scope="run"):
         --processes``).
     scope : {"run", "ground"}
         ``"ground"``: only what ``satqnet grid`` builds (the stations).
+    plots : bool
+        The run writes its plots (``satqnet run`` without ``--no-plots``):
+        the station map draws the 1 km land mask.
 
     Returns
     -------
@@ -360,6 +371,9 @@ def estimate(cfg, copies=1, scope="run"):
         "trace": 8.0 * K * (2 * (5 + 2 * n_win + 2 * n_thr) + 8),
         "summary": entries * (_ENTRY_B + _PHASE_BIN_B * a["phase_bins"]),
     }
+    if plots:
+        # one mask per process: counted once when the ground build loads it too
+        terms["plots"] = (0.0 if snap and not cached else _LAND_MASK_B) + 64.0 * K
     t_ground = 0.0 if cached else points * _T_GROUND_POINT_S + (_T_LAND_MASK_S if snap else 0.0)
     t_engine = K * n_sat * (_T_SAT_EPOCH_S + _T_CANDIDATE_S * cand_mean)
     time_s = _T_STARTUP_S + t_ground + t_engine + K * entries * 5e-8
@@ -413,7 +427,7 @@ def _check_station_cap(g, points):
                           f"(these ground settings give {points:.3g} lattice points)")
 
 
-def preflight(cfg, verb="run", yes=False, copies=1, limit_b=None, stream=None, scope="run"):
+def preflight(cfg, verb="run", yes=False, copies=1, limit_b=None, stream=None, scope="run", plots=False):
     """Check a resolved config against the caps and the memory limit before any allocation.
 
     Parameters
@@ -432,6 +446,8 @@ def preflight(cfg, verb="run", yes=False, copies=1, limit_b=None, stream=None, s
         Where the time notice goes (default stderr); ``False`` silences it.
     scope : {"run", "ground"}
         What the verb builds: the whole run, or only the stations (``grid``).
+    plots : bool
+        The verb draws the run plots (see :func:`estimate`).
 
     Returns
     -------
@@ -445,7 +461,7 @@ def preflight(cfg, verb="run", yes=False, copies=1, limit_b=None, stream=None, s
         When the estimated peak memory passes the limit and not ``yes``.
     """
     check_caps(cfg, scope)
-    est = estimate(cfg, copies=copies, scope=scope)
+    est = estimate(cfg, copies=copies, scope=scope, plots=plots)
     limit = memory_limit_bytes() if limit_b is None else float(limit_b)
     if est.memory_b > limit and not yes:
         if limit_b is not None:

@@ -48,7 +48,7 @@ def cmd_run(args):
     from ..scenario import Scenario
 
     cfg = config_from_args(args)
-    preflight(cfg, args, "run")
+    preflight(cfg, args, "run", plots=not args.no_plots)
     if args.out:
         RunDir.check(args.out, force=args.force)  # a bad --out fails now, not after the scenario
     t0 = time.perf_counter()
