@@ -76,3 +76,70 @@ def test_sweep_with_a_killed_worker_loses_one_configuration_and_a_rerun_complete
     df = read_results(out)
     assert sorted(set(df["series"]["config_hash"])) == sorted(p.config_hash for p in points)
     assert df["errors"].empty
+
+
+def _children(pid):
+    """Pids whose parent is ``pid`` (from /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    fields = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d))
+    return out
+
+
+def test_kill_minus_9_of_a_sweep_worker_from_outside(tmp_path):
+    """`satqnet sweep` with 2 workers; one worker killed with -9: at most its own configuration fails."""
+    import subprocess
+    import sys
+    import time
+
+    import yaml
+
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump({"time": {"horizon_s": 1800}, "analysis": {"windows_s": [1, 60]},
+                                    "constellation": {"sats_per_plane": 12},
+                                    "ground": {"land": "none", "d_eq_km": 900}}))
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text(yaml.safe_dump({"name": "k", "base": str(base),
+                                     "axes": {"constellation.planes": [20, 22, 24, 26, 28, 30]}}))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "satqnet_core.cli", "sweep", str(sweep), "--out", str(out),
+                             "--workers", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    killed = None
+    try:
+        # Deadline bounds a broken test; it measures nothing.
+        deadline = time.monotonic() + 300
+        while killed is None and time.monotonic() < deadline and proc.poll() is None:
+            workers = [w for c in _children(proc.pid) for w in _children(c)]
+            if len(workers) >= 2:
+                time.sleep(0.5)  # both busy with a configuration
+                killed = workers[0]
+                os.kill(killed, signal.SIGKILL)
+            time.sleep(0.05)
+        stdout, stderr = proc.communicate(timeout=600)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    assert killed is not None, stderr
+    assert "Traceback" not in stderr
+    from satqnet_core.sweep import expand_sweep, load_sweep
+
+    store = runner.ResultStore(out)
+    points = expand_sweep(load_sweep(sweep))
+    failed = [p for p in points if store.has_error(p.config_hash)]
+    done = [p for p in points if store.is_done(p.config_hash)]
+    # a process pool would have failed both configurations in flight
+    assert len(failed) <= 1 and len(done) + len(failed) == len(points), (stdout, stderr)
+    assert proc.returncode == (1 if failed else 0), (stdout, stderr)
+    if failed:
+        err = read_results(out)["errors"]
+        assert list(err["error_type"]) == ["WorkerDied"] and "SIGKILL" in err["error"].iloc[0]
