@@ -109,3 +109,20 @@ def test_filter_hang_in_a_sweep_file_is_one_line(tmp_path):
     rc, lines = _sweep(tmp_path, "axes:\n  service.terminals: [5, 7]\nfilters:\n"
                                  "  - \"(((9**64)**64)**64)**64 > 0\"\n")
     assert rc == 2 and len(lines) == 1 and "bits" in lines[0], lines
+
+
+def test_workers_are_fitted_to_the_memory_limit(tmp_path, monkeypatch):
+    # each point alone (~0.3 GB) fits 0.5 GiB; two at once do not
+    monkeypatch.setenv("SATQNET_MEMORY_LIMIT_GIB", "0.5")
+    path = tmp_path / "s.yaml"
+    path.write_text("axes:\n  service.terminals: [5, 6, 7]\nset:\n  ground.land: none\n")
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main(["sweep", str(path), "--dry-run", "--workers", "2", "--out", str(tmp_path / "o")])
+    assert rc == 0
+    assert "2 workers would need" in err.getvalue() and "running 1" in err.getvalue()
+    assert "with 1 worker(s) at once" in out.getvalue()
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main(["sweep", str(path), "--dry-run", "--workers", "2", "--yes", "--out", str(tmp_path / "o")])
+    assert rc == 0 and err.getvalue() == "" and "with 2 worker(s) at once" in out.getvalue()

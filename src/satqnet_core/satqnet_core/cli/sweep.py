@@ -54,17 +54,11 @@ def cmd_sweep(args):
     estimates = _preflight_points(points, args)
     print(f"sweep {spec.name}: {len(points)} configurations ({per_block}); "
           f"{cached} already in {out}; {sat_epochs:.3g} satellite-epochs in all")
-    if estimates:
-        from ..budget import format_bytes, format_duration
-
-        workers = args.workers or _default_workers()
-        top = sorted((e.memory_b for e in estimates), reverse=True)[:workers]
-        print(f"estimated: largest configuration {format_bytes(top[0])}, {format_bytes(sum(top))} with "
-              f"{workers} worker(s) at once; {format_duration(sum(e.time_s for e in estimates) / workers)} "
-              f"of work on {workers} worker(s)")
+    todo = [e for p, e in zip(points, estimates) if not store.is_done(p.config_hash)]
+    workers = _fit_workers(todo, args) if todo else args.workers
     if args.dry_run:
         return 0
-    outcome = run_sweep(points, out, spec=spec, workers=args.workers, dask=args.dask,
+    outcome = run_sweep(points, out, spec=spec, workers=workers, dask=args.dask,
                         retry_failed=args.retry_failed, progress=not args.quiet)
     print(outcome.line(spec.name))
     sys.stdout.flush()
@@ -95,3 +89,33 @@ def _preflight_points(points, args):
         except BudgetError as exc:
             raise BudgetError(f"sweep point {where} (block {p.blocks[0]}): {exc}") from None
     return out
+
+
+def _fit_workers(estimates, args):
+    """Print the sweep's estimate; fewer local workers when the largest configurations would not fit together.
+
+    The configurations run longest first, so the largest ones share the
+    machine: with W workers the W largest estimates must fit under the
+    memory limit (:func:`satqnet_core.budget.memory_limit_bytes`). Unless
+    ``--yes``, W is lowered until they do (at least 1: each one alone
+    passed the preflight). A remote Dask cluster is not sized here.
+    """
+    from ..budget import format_bytes, format_duration, memory_limit_bytes
+
+    asked = args.workers or _default_workers()
+    sizes = sorted((e.memory_b for e in estimates), reverse=True)
+    remote = bool(args.dask) and args.dask != "local"
+    workers = asked
+    if not remote and not args.yes:
+        limit = memory_limit_bytes()
+        while workers > 1 and sum(sizes[:workers]) > limit:
+            workers -= 1
+        if workers < asked:
+            print(f"satqnet sweep: {asked} workers would need {format_bytes(sum(sizes[:asked]))} at once, above "
+                  f"the limit of {format_bytes(limit)}; running {workers} (--yes keeps {asked})",
+                  file=sys.stderr)
+    top = sizes[:workers]
+    print(f"estimated: largest configuration {format_bytes(top[0])}, {format_bytes(sum(top))} with "
+          f"{workers} worker(s) at once; {format_duration(sum(e.time_s for e in estimates) / workers)} "
+          f"of work on {workers} worker(s)")
+    return workers if (args.workers or workers < asked) else None
