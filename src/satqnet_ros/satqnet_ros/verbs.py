@@ -8,6 +8,7 @@ the nodes load inside the verbs, so ``satqnet --help`` stays quick.
 """
 
 import importlib
+import os
 import sys
 from pathlib import Path
 

@@ -1,7 +1,6 @@
 """``satqnet grid``: the ground-station lattice as CSV."""
 
 import csv
-from pathlib import Path
 
 from .args import add_config_args, config_from_args, out_file, preflight
 
