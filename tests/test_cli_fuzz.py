@@ -219,10 +219,16 @@ CORPUS = [
 ]
 
 
+def _twin_installed():
+    from importlib.metadata import entry_points
+
+    return any(ep.name == "twin" for ep in entry_points(group="satqnet.verbs"))
+
+
 @pytest.mark.parametrize("argv, word", CORPUS, ids=[" ".join(a)[:60] for a, _ in CORPUS])
 def test_corpus(stubbed, argv, word):
-    if argv[0] == "twin":
-        pytest.importorskip("satqnet_ros.verbs")
+    if argv[0] == "twin" and not _twin_installed():
+        pytest.skip("satqnet_ros is not installed (its satqnet.verbs entry points)")
     rc, err = check(argv)
     assert rc == 2 and word in err, (argv, err)
 

@@ -19,7 +19,8 @@ satellites, K = epochs, T = terminals):
 term               model
 =================  ==========================================================
 ``base``           interpreter, numpy, numba, the compiled kernels, pyarrow:
-                   300 MB (small runs peak at 211-298 MB measured)
+                   360 MB (small runs peak at 211-324 MB measured, the most
+                   on a first run that compiles the kernels)
 ``ground``         ``land: none``: 160 B x L (lattice build, measured 134-153);
                    ``snap``: the 1 km land mask, 1.4 GB, unless the snapped set
                    is in the disk cache, + 200 B x L
@@ -40,12 +41,12 @@ term               model
 
 Calibration (peak RSS, 2-core machine): the baseline's engine and summary
 (:func:`satqnet_core.run.run_config`) measure 0.30 GB with the snapped
-stations cached (estimate 0.32 GB) and 1.44 GB without (estimate 1.72 GB);
-``satqnet run`` of the baseline with its plots 1.32 GB (estimate 1.72 GB);
-21600 satellites at 100 km for 600 epochs 0.23 GB (estimate 0.41 GB);
-``ground.d_eq_km=0.01`` (floored at ``min_spacing_km`` 50: 9816 stations)
-1.51 GB (estimate 1.73 GB); building a 15-million-point ``land: none``
-lattice 1.96 GB (estimate 2.4 GB). Every term is an upper estimate: the
+stations cached (estimate 0.38 GB) and 1.44 GB without (estimate 1.78 GB);
+``satqnet run`` of the baseline with its plots 1.32 GB (estimate 1.78 GB);
+21600 satellites at 100 km for 600 epochs 0.23 GB (estimate 0.48 GB);
+``ground.d_eq_km=0.01`` (floored at ``min_spacing_km`` 50: 9816 stations,
+land mask loaded) 1.51 GB (estimate 1.79 GB); building a 15-million-point
+``land: none`` lattice 1.96 GB (ground term 2.4 GB). Every term is an upper estimate: the
 model refuses too early rather than too late, and ``--yes`` overrides it.
 ``tests/test_budget.py`` checks that a measured run stays below its
 estimate and within a factor 3 of it.
@@ -74,7 +75,7 @@ MEMORY_LIMIT_ENV = "SATQNET_MEMORY_LIMIT_GIB"
 TIME_NOTICE_S = 60.0
 
 _R_EARTH_KM = 6371.0  # mean radius, MODEL.md section 1
-_BASE_B = 300e6
+_BASE_B = 360e6
 _GROUND_NONE_B_PER_POINT = 160.0
 _GROUND_SNAP_B_PER_POINT = 200.0
 _LAND_MASK_B = 1.4e9
