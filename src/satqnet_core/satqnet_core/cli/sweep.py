@@ -7,7 +7,7 @@ Listed in :data:`satqnet_core.cli.VERBS`; the work is in
 import argparse
 import sys
 
-from .args import add_config_args, positive_int
+from .args import add_config_args, out_dir, positive_int
 
 __all__ = ["register", "cmd_sweep"]
 
@@ -67,18 +67,77 @@ def cmd_sweep(args):
         points = sample_points(points, args.sample, args.seed)
         print(f"sample of {len(points)} out of {n_all} configurations ({n_strata} strata, seed {args.seed})")
     out = Path(args.out) if args.out else default_out_dir(spec)
+    if out.exists() or not args.dry_run:
+        out_dir(out)
     store = ResultStore(out)
     cached = sum(1 for p in points if store.is_done(p.config_hash))
     per_block = ", ".join(f"{b.name} {sum(1 for p in points if b.name in p.blocks)}" for b in spec.blocks)
     sat_epochs = sum(p.cost for p in points)
+    estimates = _preflight_points(points, args)
     print(f"sweep {spec.name}: {len(points)} configurations ({per_block}); "
           f"{cached} already in {out}; {sat_epochs:.3g} satellite-epochs in all")
+    todo = [e for p, e in zip(points, estimates) if not store.is_done(p.config_hash)]
+    workers = _fit_workers(todo, args) if todo else args.workers
     if args.dry_run:
         return 0
-    outcome = run_sweep(points, out, spec=spec, workers=args.workers, dask=args.dask,
+    outcome = run_sweep(points, out, spec=spec, workers=workers, dask=args.dask,
                         retry_failed=args.retry_failed, progress=not args.quiet)
     print(outcome.line(spec.name))
     sys.stdout.flush()
     if outcome.interrupted:
         return 130
     return 1 if outcome.failed else 0
+
+
+def _default_workers():
+    from ..sweep.runner import _default_workers as workers
+
+    return workers()
+
+
+def _preflight_points(points, args):
+    """Preflight every configuration (caps and memory, :mod:`satqnet_core.budget`), naming the one refused."""
+    from ..budget import BudgetError, preflight
+    from ..errors import ConfigError
+
+    out = []
+    for p in points:
+        where = ", ".join(f"{k}={v!r}" for k, v in p.values.items()) or "the base config"
+        try:
+            out.append(preflight(p.cfg, verb="sweep", yes=args.yes, stream=False))
+        except ConfigError as exc:
+            raise ConfigError(f"{exc.key} (sweep point {where}, block {p.blocks[0]})", exc.value,
+                              exc.allowed) from None
+        except BudgetError as exc:
+            raise BudgetError(f"sweep point {where} (block {p.blocks[0]}): {exc}") from None
+    return out
+
+
+def _fit_workers(estimates, args):
+    """Print the sweep's estimate; fewer local workers when the largest configurations would not fit together.
+
+    The configurations run longest first, so the largest ones share the
+    machine: with W workers the W largest estimates must fit under the
+    memory limit (:func:`satqnet_core.budget.memory_limit_bytes`). Unless
+    ``--yes``, W is lowered until they do (at least 1: each one alone
+    passed the preflight). A remote Dask cluster is not sized here.
+    """
+    from ..budget import format_bytes, format_duration, memory_limit_bytes
+
+    asked = args.workers or _default_workers()
+    sizes = sorted((e.memory_b for e in estimates), reverse=True)
+    remote = bool(args.dask) and args.dask != "local"
+    workers = asked
+    if not remote and not args.yes:
+        limit = memory_limit_bytes()
+        while workers > 1 and sum(sizes[:workers]) > limit:
+            workers -= 1
+        if workers < asked:
+            print(f"satqnet sweep: {asked} workers would need {format_bytes(sum(sizes[:asked]))} at once, above "
+                  f"the limit of {format_bytes(limit)}; running {workers} (--yes keeps {asked})",
+                  file=sys.stderr)
+    top = sizes[:workers]
+    print(f"estimated: largest configuration {format_bytes(top[0])}, {format_bytes(sum(top))} with "
+          f"{workers} worker(s) at once; {format_duration(sum(e.time_s for e in estimates) / workers)} "
+          f"of work on {workers} worker(s)")
+    return workers if (args.workers or workers < asked) else None
