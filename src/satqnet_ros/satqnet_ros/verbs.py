@@ -35,6 +35,10 @@ def cmd_twin(args):
 
     cfg = load_config(args.config, args.overrides)  # bad input fails here, before any node starts
     preflight(cfg, args, "twin", copies=4 if args.processes else 1)
+    if args.out:  # a finished run there is refused in one line before any node starts
+        from satqnet_core.results import RunDir
+
+        RunDir.check(args.out)
     print(describe_scenario(Scenario.from_config(cfg)))
     _require_rclpy()
     from . import twin
