@@ -151,7 +151,8 @@ def test_lattice_size_without_building_it():
         assert points == lat.size == in_regions, over
         assert density > 0
     # a sampled lattice (1.8 million rows) is estimated, not built
-    g = load_config(overrides=["ground.row_spacing_deg=1e-4", "ground.d_eq_km=1000", "ground.min_spacing_km=1000"])["ground"]
+    g = load_config(overrides=["ground.row_spacing_deg=1e-4", "ground.d_eq_km=1000",
+                               "ground.min_spacing_km=1000"])["ground"]
     points, _, _ = lattice_size(g)
     ref = load_config(overrides=["ground.row_spacing_deg=0.01", "ground.d_eq_km=1000", "ground.min_spacing_km=1000"])
     ref_points, _, _ = lattice_size(ref["ground"])
