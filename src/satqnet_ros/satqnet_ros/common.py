@@ -27,6 +27,7 @@ plus UDP on 127.0.0.1 only) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`
 
 import json
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -41,6 +42,10 @@ from satqnet_core.errors import ConfigError, SatqnetError
 
 __all__ = [
     "NAMESPACE",
+    "DEFAULT_NAMESPACE",
+    "normalize_namespace",
+    "clock_topic",
+    "namespace_ros_args",
     "QOS_CLOCK",
     "QOS_CLOCK_SUB",
     "QOS_EPOCH",
@@ -69,6 +74,60 @@ __all__ = [
 ]
 
 NAMESPACE = "satqnet"
+DEFAULT_NAMESPACE = "/" + NAMESPACE
+_NS_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def normalize_namespace(namespace):
+    """``"twin2"``, ``"/twin2/"`` -> ``"/twin2"``; raises ConfigError on a name ROS refuses.
+
+    Parameters
+    ----------
+    namespace : str or None
+        A twin's namespace (None or '' = :data:`DEFAULT_NAMESPACE`).
+    """
+    text = str(namespace or "").strip()
+    tokens = [t for t in text.strip("/").split("/")] if text.strip("/") else []
+    if not text:
+        return DEFAULT_NAMESPACE
+    if not tokens or not all(_NS_TOKEN.fullmatch(t) for t in tokens):
+        raise ConfigError("namespace", namespace, "a ROS namespace: /-separated names of letters, digits "
+                          "and _ , each starting with a letter or _ (e.g. /twin2)")
+    return "/" + "/".join(tokens)
+
+
+def clock_topic(namespace):
+    """The sim clock of a twin: ``/clock`` for the default ``/satqnet``, else ``<namespace>/clock``.
+
+    The default twin keeps the global /clock that ``use_sim_time`` users
+    expect; every other twin has a clock of its own, so N twins share a
+    domain without driving each other's nodes.
+    """
+    ns = normalize_namespace(namespace)
+    return "/clock" if ns == DEFAULT_NAMESPACE else f"{ns}/clock"
+
+
+def namespace_ros_args(namespace, with_ns=True):
+    """``--ros-args`` rules putting a node into a twin: ``-r __ns:=NS`` and the /clock remap.
+
+    Parameters
+    ----------
+    namespace : str
+    with_ns : bool
+        Include ``-r __ns:=NS`` (False for nodes built with ``namespace=``).
+
+    Returns
+    -------
+    list of str
+        Arguments that follow ``--ros-args`` (empty /clock remap for the
+        default namespace).
+    """
+    ns = normalize_namespace(namespace)
+    out = ["-r", f"__ns:={ns}"] if with_ns else []
+    clock = clock_topic(ns)
+    if clock != "/clock":
+        out += ["-r", f"/clock:={clock}"]
+    return out
 
 # /clock is published reliable keep-last(1) and read best-effort keep-last(1),
 # like rclcpp's ClockQoS: our subscribers then also match best-effort clock

@@ -48,7 +48,7 @@ from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import SetBool, Trigger
 
 from satqnet_core.errors import ConfigError
-from satqnet_core.results import RunDir, default_run_dir, write_epochs_parquet
+from satqnet_core.results import RunDir, write_epochs_parquet
 from satqnet_core.run import RunResult
 from satqnet_core.scenario import Scenario
 from satqnet_core.streaming import Forecaster, TraceCollector
@@ -56,6 +56,7 @@ from satqnet_core.streaming import Forecaster, TraceCollector
 from . import common
 from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, FORECAST_DTYPE, WAITS_DTYPE, WINDOW_DTYPE, MessageError,
                        SimTime, from_cloud, metrics_dtype, to_cloud)
+from .rundir import check_out_dir, claim_run_dir, twin_run_dir
 
 __all__ = ["ControllerNode", "main"]
 
@@ -84,7 +85,7 @@ class ControllerNode(Node):
         self.declare_parameter("write_run_dir", True, common.describe(
             "write summary.json and epochs.parquet at the horizon"))
         self.declare_parameter("out_dir", "", common.describe(
-            "run directory ('' = runs/<UTC timestamp>-<config hash>)"))
+            "run directory, new or empty ('' = runs/<UTC timestamp>-<config hash>-<namespace>, made unique)"))
         self.declare_parameter("shutdown_when_done", True, common.describe(
             "exit once the run directory is written"))
         self.declare_parameter("finish_timeout_s", 30.0, common.float_range(
@@ -114,6 +115,9 @@ class ControllerNode(Node):
         self.done = Future()
         self.summary = None
         self.run_path = None
+        self._run_path_finished = False
+        if self.get_parameter("write_run_dir").value and self.get_parameter("out_dir").value:
+            check_out_dir(self.get_parameter("out_dir").value)
 
         if self.mode != "external":
             self._clock_pub = self.create_publisher(Clock, "/clock", common.QOS_CLOCK)
@@ -165,10 +169,18 @@ class ControllerNode(Node):
         self._run_dir = None
 
     def _ensure_run_dir(self):
-        """Open the run directory (marked INCOMPLETE) when the run's first epoch starts."""
+        """Open the run directory (marked INCOMPLETE) when the run's first epoch starts.
+
+        A run claims a directory of its own (:func:`satqnet_ros.rundir.claim_run_dir`);
+        a run restarted by ``~/reset`` before the horizon reuses its unfinished one.
+        """
         if self._run_dir is None and self.get_parameter("write_run_dir").value:
-            out = self.get_parameter("out_dir").value
-            self.run_path = Path(out) if out else default_run_dir(self.cfg)
+            if self.run_path is None or self._run_path_finished:
+                out = self.get_parameter("out_dir").value
+                first = self.run_path is None
+                self.run_path = (claim_run_dir(out, reuse_empty=first) if out
+                                 else claim_run_dir(twin_run_dir(self.cfg, self.get_namespace())))
+                self._run_path_finished = False
             self._run_dir = RunDir(self.run_path, self.cfg)
 
     @property
@@ -374,6 +386,7 @@ class ControllerNode(Node):
                              "clock_resends": int(self.resends), "dropped_epochs": int(self.held.sum()),
                              "clock_skips": int(self.clock_skips)}
         self.summary = summary
+        self._run_path_finished = True
         if self._run_dir is not None:
             write_epochs_parquet(result.trace, self._run_dir.path / "epochs.parquet")
             self._run_dir.write_summary(summary)

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import yaml
 
-__all__ = ["TwinResult", "PIPELINE_NODES", "node_parameters", "write_params_file", "node_command",
-           "child_env", "run_twin"]
+__all__ = ["TwinResult", "StageExited", "PIPELINE_NODES", "node_parameters", "write_params_file", "node_command",
+           "child_env", "stage_exit_text", "run_twin"]
 
 PIPELINE_NODES = ("orbit_node", "link_service_node", "connectivity_node")
 
@@ -66,7 +66,10 @@ def node_parameters(config_file=None, overrides=(), controller=None, executor=No
 
 
 def write_params_file(path, params, namespace="/satqnet"):
-    """Write a ROS 2 params YAML with one section per node."""
+    """Write a ROS 2 params YAML with one section per node (``<namespace>/<node>``)."""
+    from .common import normalize_namespace
+
+    namespace = normalize_namespace(namespace)
     doc = {f"{namespace}/{name}": {"ros__parameters": p} for name, p in params.items()}
     Path(path).write_text(yaml.dump(doc, Dumper=_NoAliasDumper, sort_keys=False))
     return Path(path)
@@ -94,9 +97,28 @@ def child_env(env=None):
     return apply_dds_environment(env)
 
 
-def node_command(name, params_file, python=None):
-    """Command line of one node process."""
-    return [python or sys.executable, "-m", f"satqnet_ros.{name}", "--ros-args", "--params-file", str(params_file)]
+def node_command(name, params_file, python=None, namespace=None):
+    """Command line of one node process (in ``namespace``, with its clock, when given)."""
+    from .common import namespace_ros_args
+
+    ns_args = namespace_ros_args(namespace) if namespace else []
+    return [python or sys.executable, "-m", f"satqnet_ros.{name}", "--ros-args", "--params-file", str(params_file),
+            *ns_args]
+
+
+class StageExited(RuntimeError):
+    """A node process of ``run_twin(processes=True)`` ended before the run did (one-line message)."""
+
+
+def stage_exit_text(name, returncode):
+    """``"orbit_node was killed by SIGKILL"`` / ``"... exited with status 2"``."""
+    if returncode < 0:
+        try:
+            sig = signal.Signals(-returncode).name
+        except ValueError:
+            sig = f"signal {-returncode}"
+        return f"{name} was killed by {sig}"
+    return f"{name} exited with status {returncode}"
 
 
 def _die_with_parent():
@@ -123,7 +145,7 @@ def _stop(procs, timeout_s=10.0):
 
 
 def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, controller=None, progress=True,
-             executor="events"):
+             executor="events", namespace=None):
     """Run the twin to the horizon and return its summary.
 
     Parameters
@@ -142,6 +164,14 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
     executor : {"events", "single"}
         rclpy executor of this process and of the node processes
         (``events``: rclpy's EventsExecutor, experimental in Jazzy).
+    namespace : str, optional
+        The twin's namespace (default ``/satqnet``); any other one gets its
+        own clock ``<namespace>/clock`` (:func:`satqnet_ros.common.clock_topic`).
+
+    Raises
+    ------
+    StageExited
+        A node process ended before the run (its name and signal or status).
 
     Returns
     -------
@@ -154,7 +184,7 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
     from rclpy.parameter import Parameter
     from tqdm import tqdm
 
-    from .common import make_executor
+    from .common import make_executor, namespace_ros_args, normalize_namespace
     from .connectivity_node import ConnectivityNode
     from .controller_node import ControllerNode
     from .link_service_node import LinkServiceNode
@@ -164,6 +194,8 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
     if out_dir is not None:
         ctrl["out_dir"] = str(out_dir)
     params = node_parameters(config_file, overrides, ctrl, executor)
+    ns = normalize_namespace(namespace)
+    remap = ["--ros-args", *namespace_ros_args(ns, with_ns=False)] if ns != "/satqnet" else None
 
     def overrides_of(name):
         out = []
@@ -183,14 +215,17 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
     try:
         if processes:
             tmp = tempfile.TemporaryDirectory(prefix="satqnet_twin_")
-            pfile = write_params_file(Path(tmp.name) / "twin_params.yaml", params)
+            pfile = write_params_file(Path(tmp.name) / "twin_params.yaml", params, ns)
             env = child_env()
             for name in PIPELINE_NODES:
-                procs.append(subprocess.Popen(node_command(name, pfile), env=env, preexec_fn=_die_with_parent))
+                procs.append(subprocess.Popen(node_command(name, pfile, namespace=ns), env=env,
+                                              preexec_fn=_die_with_parent))
         else:
             for name, cls in zip(PIPELINE_NODES, (OrbitNode, LinkServiceNode, ConnectivityNode)):
-                nodes.append(cls(context=context, parameter_overrides=overrides_of(name)))
-        ctl = ControllerNode(context=context, parameter_overrides=overrides_of("controller_node"))
+                nodes.append(cls(context=context, namespace=ns, cli_args=remap,
+                                 parameter_overrides=overrides_of(name)))
+        ctl = ControllerNode(context=context, namespace=ns, cli_args=remap,
+                             parameter_overrides=overrides_of("controller_node"))
         nodes.append(ctl)
         ex = make_executor(executor, context)
         for n in nodes:
@@ -203,9 +238,9 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
             if ctl.epochs_done != shown:
                 bar.update(ctl.epochs_done - shown)
                 shown = ctl.epochs_done
-            dead = [p for p in procs if p.poll() is not None]
-            if dead:
-                raise RuntimeError(f"node process exited with status {dead[0].returncode}: {dead[0].args[2]}")
+            for name, p in zip(PIPELINE_NODES, procs):
+                if p.poll() is not None:
+                    raise StageExited(f"{stage_exit_text(name, p.returncode)} before the run ended")
         rc = int(ctl.done.result())
         summary, run_path = ctl.summary, ctl.run_path
     finally:

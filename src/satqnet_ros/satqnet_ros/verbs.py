@@ -8,6 +8,7 @@ the nodes load inside the verbs, so ``satqnet --help`` stays quick.
 """
 
 import importlib
+import os
 import sys
 from pathlib import Path
 
@@ -29,22 +30,31 @@ def cmd_twin(args):
     """Run the ROS 2 twin to the horizon; print the summary table and the run directory."""
     from satqnet_core.cli.run import describe_scenario
     from satqnet_core.config import load_config
-    from satqnet_core.results import default_run_dir, format_summary_table
+    from satqnet_core.results import format_summary_table
     from satqnet_core.scenario import Scenario
 
     cfg = load_config(args.config, args.overrides)  # bad input fails here, before any node starts
-    print(describe_scenario(Scenario.from_config(cfg)))
     _require_rclpy()
     from . import twin
-    out = Path(args.out) if args.out else default_run_dir(cfg)
+    from .common import normalize_namespace
+    from .rundir import check_out_dir, claim_run_dir, twin_run_dir
+
+    ns = normalize_namespace(args.namespace)
+    if args.out:
+        check_out_dir(args.out)  # a finished run is refused, never overwritten
+    print(describe_scenario(Scenario.from_config(cfg)))
+    out = claim_run_dir(Path(args.out) if args.out else twin_run_dir(cfg, ns))
     controller = {"mode": args.mode, "real_time_factor": args.real_time_factor,
                   "forecast": not args.no_forecast, "lookahead_s": args.lookahead_s}
     try:
         res = twin.run_twin(args.config, args.overrides, processes=args.processes, out_dir=out,
-                            controller=controller, progress=not args.quiet)
+                            controller=controller, progress=not args.quiet, namespace=ns)
     except KeyboardInterrupt:
         print(f"\ninterrupted: {out} is marked INCOMPLETE (no summary written)", file=sys.stderr)
         return 130
+    except twin.StageExited as exc:
+        print(f"satqnet twin: {exc}; {out} is marked INCOMPLETE", file=sys.stderr)
+        return 1
     if res.returncode != 0 or res.summary is None:
         print(f"satqnet twin: the run did not complete; see {out}/INCOMPLETE", file=sys.stderr)
         return 1
@@ -75,7 +85,10 @@ def register_twin(sub):
     """Add the ``twin`` verb (entry point ``satqnet.verbs: twin``)."""
     p = sub.add_parser("twin", help="run the ROS 2 digital twin (lockstep sim time) and write a run directory")
     add_config_args(p)
-    p.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC timestamp>-<config hash>)")
+    p.add_argument("--out", metavar="DIR", help="run directory, new or empty "
+                   "(default runs/<UTC timestamp>-<config hash>-<namespace>, made unique)")
+    p.add_argument("--namespace", default="/satqnet", metavar="NS",
+                   help="twin namespace (default /satqnet with the global /clock; any other twin runs on NS/clock)")
     p.add_argument("--processes", action="store_true", help="one OS process per node (default: all in one)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep (default, exact) or realtime (wall-clock paced, may drop epochs)")
