@@ -32,6 +32,7 @@ from satqnet_core.scenario import Scenario
 from . import common
 from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, EDGE_DTYPE, WINDOW_DTYPE, MessageError, SimTime,
                        from_cloud, metrics_dtype, to_cloud, up_field_name)
+from .pipeline_watch import Heartbeat, startup_line
 
 __all__ = ["ConnectivityNode", "main"]
 
@@ -69,6 +70,9 @@ class ConnectivityNode(Node):
         self._sub = self.create_subscription(PointCloud2, "edges", self._on_edges, common.QOS_EPOCH)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag = common.Diagnostics(self, self._diagnostics)
+        self._heartbeat = Heartbeat(self, self.cfg, lambda: self.next_epoch - 1)
+        startup_line(self, self.cfg, f"{self.n_epochs} epochs, windows {list(self.cfg['analysis']['windows_s'])} s, "
+                     f"{len(self.thresholds)} thresholds")
 
     def _clear(self):
         self.conn.reset()

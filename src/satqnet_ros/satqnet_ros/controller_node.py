@@ -56,6 +56,7 @@ from satqnet_core.streaming import Forecaster, TraceCollector
 from . import common
 from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, FORECAST_DTYPE, WAITS_DTYPE, WINDOW_DTYPE, MessageError,
                        SimTime, from_cloud, metrics_dtype, to_cloud)
+from .pipeline_watch import HEARTBEAT_PERIOD_S, Heartbeat, PipelineWatch, startup_line
 from .rundir import check_out_dir, claim_run_dir, twin_run_dir
 
 __all__ = ["ControllerNode", "main"]
@@ -140,9 +141,18 @@ class ControllerNode(Node):
         self._rt_timer = None
         self._diag = common.Diagnostics(self, self._diagnostics)
         self._resetting = False
+        self.watch = PipelineWatch(self, self.cfg, on_restart=self._on_stage_restart)
+        self._t_started = time.monotonic()
+        self._watch_text = ""
+        self._watch_logged = ("", 0.0)
+        self._leftover_checked = False
+        self._leftover_pending = False
+        self._refused = False
+        self._closing = None
         self._start_run()
-        self.get_logger().info(f"{self.mode} mode, {self.n_epochs} epochs of {self.step_s:g} s"
-                               + (" (paused)" if self.paused else ""))
+        self._heartbeat = Heartbeat(self, self.cfg, lambda: self.k_pub)
+        startup_line(self, self.cfg, f"{self.mode} mode, {self.n_epochs} epochs of {self.step_s:g} s"
+                     + (" (paused)" if self.paused else ""))
 
     # ------------------------------------------------------------------ state
 
@@ -158,6 +168,8 @@ class ControllerNode(Node):
         if self.forecaster is not None:
             self.forecaster.reset()
         self.resends = 0
+        self.redrives = 0
+        self._redrive_until = -1
         self.clock_skips = 0
         self.rejected = 0
         self.current_k = -1
@@ -215,8 +227,8 @@ class ControllerNode(Node):
         """Sim time is now epoch k: forecast from it."""
         self.current_k = k
         self._ensure_run_dir()
-        if self.forecaster is None:
-            return
+        if self.forecaster is None or k <= self._redrive_until:
+            return  # a re-driven epoch had its forecast the first time
         dt = self.step_s
         lookahead_n = int(math.floor(self.get_parameter("lookahead_s").value / dt + 1e-9))
         w = self.forecaster.waits_s(k, lookahead_n)
@@ -246,8 +258,72 @@ class ControllerNode(Node):
     def _pipeline_ready(self):
         if not self.get_parameter("wait_for_pipeline").value:
             return True
-        return (self.count_subscribers("/clock") > 0 and self.count_subscribers("satellites") > 0
-                and self.count_subscribers("edges") > 0 and self.count_publishers("metrics") > 0)
+        problems = self.watch.problems(-1, self._stale_s())
+        if problems:
+            self._report(problems, self._t_started)
+            return False
+        if not (self.count_subscribers("/clock") > 0 and self.count_subscribers("satellites") > 0
+                and self.count_subscribers("edges") > 0 and self.count_publishers("metrics") > 0):
+            return False
+        if not self._leftover_checked:
+            return self._check_leftover()
+        self._watch_text = ""
+        return True
+
+    # --------------------------------------------------------- pipeline watch
+
+    def _stale_s(self):
+        return max(self.get_parameter("resend_timeout_s").value, 4 * HEARTBEAT_PERIOD_S)
+
+    def _report(self, problems, since):
+        """Name the stages in the way (diagnostics at once, the log after resend_timeout_s, on change or every 10 s)."""
+        text = "; ".join(problems)
+        self._watch_text = text
+        now = time.monotonic()
+        if now - since < self.get_parameter("resend_timeout_s").value:
+            return
+        last, t_last = self._watch_logged
+        if text != last or now - t_last > 10.0:
+            log = self.get_logger().error if "refused" in text or "missing" in text else self.get_logger().warn
+            log(f"waiting for the pipeline: {text}")
+            self._watch_logged = (text, now)
+
+    def _check_leftover(self):
+        """A connectivity node that holds epochs of an earlier run is reset before epoch 0."""
+        conn = self.watch.stages["connectivity_node"]
+        if conn.epoch < 0:
+            self._leftover_checked = True
+            return True
+        if not self._leftover_pending and self._reset_client.service_is_ready():
+            self.get_logger().info(f"connectivity_node holds epochs 0..{conn.epoch} of an earlier run: "
+                                   "resetting it for a new run")
+            self._leftover_pending = True
+            self._reset_client.call_async(Trigger.Request()).add_done_callback(self._after_leftover_reset)
+        return False
+
+    def _after_leftover_reset(self, future):
+        self._leftover_pending = False
+        result = future.result()
+        if result is not None and result.success:
+            self._leftover_checked = True
+
+    def _on_stage_restart(self, stage):
+        """A stage came back mid-run: re-drive a fresh connectivity node, resend the clock to the others."""
+        if self.mode != "lockstep" or self.k_pub < 0 or self.finished or self._resetting:
+            return
+        if stage.name == "connectivity_node" and stage.epoch < self.k_pub:
+            e = stage.epoch + 1
+            self.get_logger().warn(f"connectivity_node restarted with epochs up to {stage.epoch}: re-driving "
+                                   f"epochs {e}..{self.k_pub} (the results already in are kept)")
+            self.redrives += 1
+            self._redrive_until = max(self._redrive_until, self.k_pub)
+            if self.paused or self._refused:
+                self.k_pub = e - 1
+            else:
+                self._publish_epoch(e)
+        elif not self.got_metrics[self.k_pub] and not self.paused:
+            self._clock_pub.publish(self.sim.clock(self.k_pub))
+            self._t_pub = time.monotonic()
 
     def _tick(self):
         if self.mode == "external" or self._resetting or self.finished:
@@ -258,12 +334,20 @@ class ControllerNode(Node):
             if not self.paused and self._pipeline_ready():
                 self._publish_epoch(0)
             return
+        if self._refused:
+            if not self.watch.mismatched():
+                self._refused = False
+                self._watch_text = ""
+                self._advance()
+            return
         waiting = not self.got_metrics[self.k_pub]
         lockstep_like = self.mode == "lockstep" or not self._rt_started or self.k_pub == self.n_epochs - 1
         if waiting and lockstep_like and now - self._t_pub > self.get_parameter("resend_timeout_s").value:
             self.resends += 1
-            self.get_logger().warn(f"no metrics for epoch {self.k_pub} in "
-                                   f"{now - self._t_pub:.1f} s: sending /clock again")
+            problems = self.watch.problems(self.k_pub, self._stale_s())
+            self._watch_text = "; ".join(problems)
+            self.get_logger().warn(f"no metrics for epoch {self.k_pub} in {now - self._t_pub:.1f} s: "
+                                   f"{self._watch_text or 'every stage is up'}; sending /clock again")
             self._clock_pub.publish(self.sim.clock(self.k_pub))
             self._t_pub = now
         self._check_finish()
@@ -290,6 +374,10 @@ class ControllerNode(Node):
         """Metrics of the published epoch are in: move on as the mode says."""
         if self.paused or self._resetting or self.k_pub >= self.n_epochs - 1:
             return
+        if self.watch.mismatched():
+            self._refused = True
+            self._report(self.watch.mismatched(), 0.0)
+            return
         if self.mode == "lockstep":
             self._publish_epoch(self.k_pub + 1)
         elif self.mode == "realtime" and not self._rt_started:
@@ -314,6 +402,7 @@ class ControllerNode(Node):
         if k >= self.n_epochs or self._resetting:
             return
         if self.collector.add_metrics(k, r["lcc_frac"], r["city_frac"], r["S"], r["E"], r["n_edges"], r["held"]):
+            self._watch_text = ""
             self._t_last_metrics = time.monotonic()
             if self._t_first_metrics is None:
                 self._t_first_metrics = self._t_last_metrics
@@ -383,7 +472,8 @@ class ControllerNode(Node):
         summary["timing"] = {"front_end": f"twin/{self.mode}", "wall_s": round(wall_s, 4),
                              "epochs_per_s": round(self.n_epochs / max(wall_s, 1e-9), 4),
                              "steady_epochs_per_s": round((self.n_epochs - 1) / max(steady_s, 1e-9), 4),
-                             "clock_resends": int(self.resends), "dropped_epochs": int(self.held.sum()),
+                             "clock_resends": int(self.resends), "redrives": int(self.redrives),
+                             "dropped_epochs": int(self.held.sum()),
                              "clock_skips": int(self.clock_skips)}
         self.summary = summary
         self._run_path_finished = True
@@ -465,15 +555,21 @@ class ControllerNode(Node):
                                     f"{getattr(result, 'message', 'no response')}")
             return
         self._start_run()
+        self._leftover_checked = True  # the connectivity node has just been cleared
         self._resetting = False
         self.get_logger().info("reset: back to t_start")
 
     # ---------------------------------------------------------------- misc
 
     def _diagnostics(self):
-        level = common.WARN if (self.rejected or self.held.any()) else common.OK
-        state = "paused" if self.paused else ("done" if self.finished else "running")
-        return level, f"{state}: epoch {self.k_pub}/{self.n_epochs}", {
+        level = common.WARN if (self.rejected or self.held.any() or self._watch_text) else common.OK
+        if "refused" in self._watch_text or "missing" in self._watch_text:
+            level = common.ERROR
+        state = self._closing or ("paused" if self.paused else ("done" if self.finished else "running"))
+        message = f"{state}: epoch {self.k_pub}/{self.n_epochs}"
+        if self._watch_text and not self._closing:
+            message += f": {self._watch_text}"
+        return level, message, {
             "mode": self.mode, "epoch": self.k_pub, "metrics_received": self.n_metrics,
             "clock_resends": self.resends, "dropped_epochs": int(self.held.sum()),
             "clock_skips": self.clock_skips, "rejected": self.rejected,
@@ -483,6 +579,11 @@ class ControllerNode(Node):
         """Mark an unfinished run directory as interrupted (node shutdown)."""
         if self._run_dir is not None and not self.finished:
             self._run_dir.mark_interrupted("controller stopped before the horizon")
+        self._closing = "done" if self.finished else "interrupted"
+        try:
+            self._diag.publish()  # the last status says how the run ended
+        except Exception:  # noqa: BLE001 - the context may be shut down already (Ctrl-C)
+            pass
 
 
 def main(args=None):

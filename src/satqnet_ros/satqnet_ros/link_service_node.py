@@ -17,6 +17,7 @@ from satqnet_core.scenario import Scenario
 
 from . import common
 from .messages import EDGE_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, MessageError, SimTime, from_cloud, to_cloud
+from .pipeline_watch import Heartbeat, startup_line
 
 __all__ = ["LinkServiceNode", "station_table", "edge_table", "main"]
 
@@ -70,8 +71,9 @@ class LinkServiceNode(Node):
         self._pub = self.create_publisher(PointCloud2, "edges", common.QOS_EPOCH)
         self._sub = self.create_subscription(PointCloud2, "satellites", self._on_satellites, common.QOS_EPOCH)
         self._diag = common.Diagnostics(self, self._diagnostics)
-        self.get_logger().info(f"{self.scenario.n_stations} ground stations, policy "
-                               f"{self.scenario.policy} T = {self.scenario.terminals}")
+        self._heartbeat = Heartbeat(self, cfg, lambda: self.last_k)
+        startup_line(self, cfg, f"{self.scenario.n_stations} ground stations, policy "
+                     f"{self.scenario.policy} T = {self.scenario.terminals}")
 
     def _on_satellites(self, msg):
         try:

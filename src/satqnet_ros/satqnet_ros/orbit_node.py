@@ -23,6 +23,7 @@ from satqnet_core.scenario import Scenario
 
 from . import common
 from .messages import SATELLITE_DTYPE, MessageError, SimTime, to_cloud
+from .pipeline_watch import ClockWatch, Heartbeat, startup_line
 
 __all__ = ["OrbitNode", "main"]
 
@@ -63,8 +64,10 @@ class OrbitNode(Node):
         self._pub = self.create_publisher(PointCloud2, "satellites", common.QOS_EPOCH)
         self._sub = self.create_subscription(Clock, "/clock", self._on_clock, common.QOS_CLOCK_SUB)
         self._diag = common.Diagnostics(self, self._diagnostics)
-        self.get_logger().info(f"{self.scenario.n_satellites} satellites, {self.n_epochs} epochs of "
-                               f"{self.scenario.step_s:g} s")
+        self._heartbeat = Heartbeat(self, cfg, lambda: self.last_k)
+        self._clock_watch = ClockWatch(self, "/clock")
+        startup_line(self, cfg, f"{self.scenario.n_satellites} satellites, {self.n_epochs} epochs of "
+                     f"{self.scenario.step_s:g} s")
 
     def _check_param(self, p):
         if p.name == "block_epochs":
@@ -103,8 +106,8 @@ class OrbitNode(Node):
         self.last_k = k
 
     def _diagnostics(self):
-        level = common.WARN if self.rejected else common.OK
-        return level, f"epoch {self.last_k}", {"epoch": self.last_k, "published": self.published,
+        level = common.WARN if (self.rejected or self._clock_watch.problem) else common.OK
+        return level, self._clock_watch.problem or f"epoch {self.last_k}", {"epoch": self.last_k, "published": self.published,
                                                 "rejected_clock": self.rejected,
                                                 "satellites": self.scenario.n_satellites}
 
