@@ -49,20 +49,16 @@ def test_launch_params_file_is_the_shipped_twin_yaml():
     assert PARAMS.is_file()  # satqnet_core installs config/*.yaml under share/satqnet_core/config
 
 
-def test_twin_yaml_configures_every_node_and_loads():
+def test_twin_yaml_holds_only_the_shared_simulation_config():
     doc = yaml.safe_load(PARAMS.read_text())
-    sections = {key.rsplit("/", 1)[-1] for key in doc}
-    assert {"**", "orbit_node", "link_service_node", "connectivity_node", "controller_node"} <= sections
-    for key, body in doc.items():
-        assert set(body) == {"ros__parameters"}, key
+    assert list(doc) == ["/**"]  # no node-specific section can win over -p
+    assert set(doc["/**"]) == {"ros__parameters"}
     common = doc["/**"]["ros__parameters"]
+    assert set(common) <= {"config_file", "overrides"}
     from satqnet_core.config import load_config
 
     cfg = load_config(None, common.get("overrides", []))  # the overrides are valid `--set` strings
     assert cfg["time"]["horizon_s"] > 0
-    for name in ("orbit_node", "link_service_node", "connectivity_node"):
-        assert doc[f"/**/{name}"]["ros__parameters"]["use_sim_time"] is True
-    assert doc["/**/controller_node"]["ros__parameters"]["use_sim_time"] is False
 
 
 def test_twin_yaml_parameters_are_declared_by_the_nodes():
@@ -74,11 +70,9 @@ def test_twin_yaml_parameters_are_declared_by_the_nodes():
     from satqnet_ros import common
 
     doc = yaml.safe_load(PARAMS.read_text())
-    shared = set(doc["/**"]["ros__parameters"])
-    assert shared <= {"config_file", "overrides", "executor", *common.CONFIG_PARAMETERS}
-    sources = {name: (ROS_PKG / "satqnet_ros" / f"{name}.py").read_text()
-               for name in ("orbit_node", "link_service_node", "connectivity_node", "controller_node")}
-    for name, src in sources.items():
-        for param in doc[f"/**/{name}"]["ros__parameters"]:
-            if param != "use_sim_time":
-                assert f'declare_parameter("{param}"' in src, f"{name}: {param} not declared"
+    assert set(doc["/**"]["ros__parameters"]) <= {"config_file", "overrides", "executor", *common.CONFIG_PARAMETERS}
+
+
+def test_launch_remaps_the_clock_of_a_namespaced_twin():
+    src = LAUNCH.read_text()
+    assert "OpaqueFunction" in src and 'remappings=remappings' in src and "clock_topic(namespace)" in src

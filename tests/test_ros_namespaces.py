@@ -89,7 +89,7 @@ def test_two_namespaced_twins_in_four_processes_each_match_the_batch(tmp_path, r
             p.wait()
     for tag in ("satqnet", "twin2"):
         summary = json.loads((tmp_path / f"run_{tag}" / "summary.json").read_text())
-        assert {k: v for k, v in summary.items() if k != "timing"} == batch, tag
+        assert {k: v for k, v in summary.items() if k not in ("timing", "integrity")} == batch, tag
         assert summary["timing"]["dropped_epochs"] == 0 and summary["timing"]["clock_resends"] == 0, tag
     assert "/twin2/clock" in " ".join(procs["/twin2", "orbit_node"].args)
 

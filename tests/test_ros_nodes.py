@@ -115,7 +115,7 @@ def graph(rclpy_context):
 
 
 def _without_timing(summary):
-    return {k: v for k, v in summary.items() if k != "timing"}
+    return {k: v for k, v in summary.items() if k not in ("timing", "integrity")}
 
 
 def test_late_joiner_gets_ground_stations(rclpy_context, graph, batch):
@@ -171,9 +171,12 @@ def test_runtime_changes_are_refused_with_the_reason(rclpy_context, graph, tmp_p
         {"write_run_dir": False, "forecast": False}, sim_time=False))
     graph([ctl])
     (res,) = ctl.set_parameters([Parameter("time.horizon_s", value=60.0)])
-    assert not res.successful and "read at startup" in res.reason
+    assert not res.successful and "read-only" in res.reason and "time.horizon_s" in res.reason
     (res,) = ctl.set_parameters([Parameter("mode", value="realtime")])
-    assert not res.successful and "startup" in res.reason
+    assert not res.successful and "read-only" in res.reason
+    for name, value in (("use_sim_time", True), ("out_dir", "/tmp/x"), ("start_paused", True)):
+        (res,) = ctl.set_parameters([Parameter(name, value=value)])
+        assert not res.successful and ("read-only" in res.reason or "read at startup" in res.reason), name
     (res,) = ctl.set_parameters([Parameter("real_time_factor", value=-1.0)])
     assert not res.successful  # outside the descriptor's FloatingPointRange
     (res,) = ctl.set_parameters([Parameter("real_time_factor", value=10.0)])
@@ -337,6 +340,7 @@ def test_realtime_mode_paces_and_accounts_for_drops(rclpy_context, graph, batch,
     timing = ctl.summary["timing"]
     assert timing["front_end"] == "twin/realtime"
     assert timing["dropped_epochs"] == int(ctl.held.sum())
+    assert ctl.summary["integrity"]["held"] == int(ctl.held.sum())  # held epochs reported, the run still exits 0
     # 120 sim s at 60x take 2 wall s at least: the clock followed the wall, not the pipeline
     assert timing["wall_s"] >= (batch["scenario"].n_epochs - 1) / 60.0
     if timing["dropped_epochs"] == 0:  # the pipeline kept up: nothing differs from the batch

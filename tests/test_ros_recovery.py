@@ -180,7 +180,7 @@ class _Twin:
 
 
 def _summary(path):
-    return {k: v for k, v in json.loads((path / "summary.json").read_text()).items() if k != "timing"}
+    return {k: v for k, v in json.loads((path / "summary.json").read_text()).items() if k not in ("timing", "integrity")}
 
 
 @pytest.mark.parametrize("stage", NODES)
@@ -235,8 +235,9 @@ def test_kill_9_and_restart_of_a_stage_mid_run_keeps_the_batch_summary(stage, tm
         ctl = twin.procs["controller_node"]
         assert spin_until(ex, lambda: ctl.poll() is not None, DEADLINE_S), twin.log("controller_node")
         resumed = [t for t, _ in seen if t > t_restart]
-        print(f"\n{stage}: killed after epoch {k_kill}; metrics again {resumed[0] - t_restart:.2f} s "
-              "after the restart began")
+        # the probe may match a restarted connectivity node only after its re-drive
+        print(f"\n{stage}: killed after epoch {k_kill}; metrics again "
+              + (f"{resumed[0] - t_restart:.2f} s after the restart began" if resumed else "(not seen by the probe)"))
     finally:
         ex.shutdown()
         probe.destroy_node()

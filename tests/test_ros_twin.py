@@ -44,7 +44,7 @@ def batch_summary():
 
 
 def _without_timing(summary):
-    return {k: v for k, v in summary.items() if k != "timing"}
+    return {k: v for k, v in summary.items() if k not in ("timing", "integrity")}
 
 
 class _Processes:
@@ -104,6 +104,10 @@ def test_four_processes_in_lockstep_reproduce_the_batch_summary(processes, tmp_p
     assert _without_timing(summary) == batch_summary
     assert summary["timing"]["front_end"] == "twin/lockstep"
     assert summary["timing"]["dropped_epochs"] == 0
+    assert list(summary)[-2:] == ["integrity", "timing"]
+    integrity = summary["integrity"]
+    assert (integrity["held"], integrity["rejected"], integrity["forged"]) == (0, 0, 0)
+    assert set(integrity["by_stage"]) == {"orbit_node", "link_service_node", "connectivity_node"}
     assert not (tmp_path / "run" / "INCOMPLETE").exists()
     assert (tmp_path / "run" / "epochs.parquet").is_file()
 

@@ -56,6 +56,7 @@ __all__ = [
     "float_range",
     "int_range",
     "declare_config_parameters",
+    "default_sim_time",
     "load_node_config",
     "config_overrides",
     "refuse_config_changes",
@@ -149,7 +150,7 @@ QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
 _NOT_PARAMETERS = {("constellation", "shells"), ("ground", "regions")}
 CONFIG_PARAMETERS = tuple(f"{sect}.{key}" for sect, keys in DEFAULTS.items() for key in keys
                           if (sect, key) not in _NOT_PARAMETERS)
-_STARTUP_ONLY = {"config_file", "overrides", "executor", *CONFIG_PARAMETERS}
+_STARTUP_ONLY = {"config_file", "overrides", "executor", "use_sim_time", *CONFIG_PARAMETERS}
 
 
 def describe(text, read_only=False, **kw):
@@ -162,24 +163,31 @@ def float_range(lo, hi, text):
     return describe(text, floating_point_range=[FloatingPointRange(from_value=float(lo), to_value=float(hi))])
 
 
-def int_range(lo, hi, text):
+def int_range(lo, hi, text, read_only=False):
     """Descriptor of an integer parameter limited to [lo, hi]."""
-    return describe(text, integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi), step=1)])
+    return describe(text, read_only=read_only,
+                    integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi), step=1)])
 
 
 def declare_config_parameters(node):
     """Declare ``config_file``, ``overrides``, one parameter per config key, ``executor``."""
     node.declare_parameter("executor", "events", describe(
         "executable only: events (rclpy's EventsExecutor, about 1.5x faster here) | single "
-        "(SingleThreadedExecutor); read at startup"))
+        "(SingleThreadedExecutor); read at startup", read_only=True))
     node.declare_parameter("config_file", "", describe(
-        "run config YAML of `satqnet run` ('' = the shipped config/baseline.yaml); read at startup"))
+        "run config YAML of `satqnet run` ('' = the shipped config/baseline.yaml); read at startup", read_only=True))
     node.declare_parameter("overrides", Parameter.Type.STRING_ARRAY, describe(
-        "config overrides key.path=value, like `satqnet run --set`; read at startup"))
+        "config overrides key.path=value, like `satqnet run --set`; read at startup", read_only=True))
     for name in CONFIG_PARAMETERS:
         node.declare_parameter(name, None, describe(
             f"config key {name} (MODEL.md s11); unset = value from config_file/overrides; read at startup",
-            dynamic_typing=True))
+            read_only=True, dynamic_typing=True))
+
+
+def default_sim_time(node, value=True):
+    """Set ``use_sim_time`` to ``value`` unless a params file or ``-p`` set it (the pipeline stages follow /clock)."""
+    if "use_sim_time" not in (getattr(node, "_parameter_overrides", None) or {}):
+        node.set_parameters([Parameter("use_sim_time", value=value)])
 
 
 def _value(node, name):
@@ -215,7 +223,14 @@ def _config_path(text):
 
 
 def load_node_config(node):
-    """Resolved config of a node's parameters; raises ConfigError on bad input."""
+    """Resolved config of a node's parameters; raises ConfigError on bad input.
+
+    Call it once every parameter is declared: an override of a parameter the
+    node does not declare is refused here (:func:`satqnet_ros.params.check_unknown_parameters`).
+    """
+    from .params import check_unknown_parameters
+
+    check_unknown_parameters(node)
     return load_config(_config_path(_value(node, "config_file") or ""), config_overrides(node))
 
 
@@ -400,8 +415,11 @@ def run_node(factory, args=None, name="satqnet_node"):
     Applies the DDS environment (:func:`apply_dds_environment`: the shipped
     loopback profile unless ``SATQNET_DDS=multihost`` or a profile of the
     user's), initialises rclpy on the process arguments, builds the node,
-    spins it until shutdown or until the node's ``done`` future completes,
-    and maps a bad config to one error line and exit status 2.
+    spins it until shutdown, a SIGINT/SIGTERM (exit status 128 + signal,
+    :mod:`satqnet_ros.shutdown`) or until the node's ``done`` future
+    completes, and maps a bad config or parameter (type, range, unknown,
+    missing params file: :mod:`satqnet_ros.params`) to one error line and
+    exit status 2.
 
     Parameters
     ----------
@@ -414,35 +432,53 @@ def run_node(factory, args=None, name="satqnet_node"):
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
+    from .params import PARAMETER_EXCEPTIONS, check_params_files, logger_name, parameter_error_text
+    from .shutdown import StopSignals, exit_status
+
+    argv = list(args if args is not None else sys.argv)
+    log_name = logger_name(name, argv)  # the name the node's own logger will have
     try:
         apply_dds_environment()
     except SatqnetError as exc:
-        rclpy.logging.get_logger(name).error(str(exc))
+        rclpy.logging.get_logger(log_name).error(str(exc))
         return 2
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    rc = 0
     try:
-        node = factory()
-        executor = make_executor(node.get_parameter("executor").value, node.context)
-        executor.add_node(node)
-        done = getattr(node, "done", None)
-        # spin_once in a loop: Jazzy's EventsExecutor.spin() busy-waits without dispatching
-        while rclpy.ok(context=node.context) and not (done is not None and done.done()):
-            executor.spin_once(timeout_sec=0.1)
-        if done is not None and done.done():
-            rc = int(done.result() or 0)
+        check_params_files(argv)  # rcl's own error would be a multi-line RCLError
     except SatqnetError as exc:
-        rclpy.logging.get_logger(name).error(f"invalid parameters: {exc}")
-        rc = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        rclpy.logging.get_logger(log_name).error(f"invalid parameters: {exc}")
+        return 2
+    with StopSignals() as stop:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        node = None
+        rc = 0
+        try:
+            node = factory()
+            executor = make_executor(node.get_parameter("executor").value, node.context)
+            executor.add_node(node)
+            done = getattr(node, "done", None)
+            # spin_once in a loop: Jazzy's EventsExecutor.spin() busy-waits without dispatching
+            while (rclpy.ok(context=node.context) and stop.signum is None
+                   and not (done is not None and done.done())):
+                executor.spin_once(timeout_sec=0.1)
+            if stop.signum is not None:
+                rc = exit_status(stop.signum)
+            elif done is not None and done.done():
+                rc = int(done.result() or 0)
+        except SatqnetError as exc:
+            rclpy.logging.get_logger(log_name).error(f"invalid parameters: {exc}")
+            rc = 2
+        except PARAMETER_EXCEPTIONS as exc:
+            rclpy.logging.get_logger(log_name).error(f"invalid parameters: {parameter_error_text(exc)}")
+            rc = 2
+        except (KeyboardInterrupt, ExternalShutdownException):
+            rc = exit_status(stop.signum or 2)
+        finally:
+            if node is not None:
+                close = getattr(node, "close", None)
+                if close is not None:
+                    close()
+                node.destroy_node()
+            rclpy.try_shutdown()
     return rc

@@ -32,6 +32,7 @@ from satqnet_core.scenario import Scenario
 from . import common
 from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, EDGE_DTYPE, WINDOW_DTYPE, MessageError, SimTime,
                        from_cloud, metrics_dtype, to_cloud, up_field_name)
+from .integrity import Counters, PublisherPin, check_edge_rows
 from .pipeline_watch import Heartbeat, startup_line
 
 __all__ = ["ConnectivityNode", "main"]
@@ -44,6 +45,7 @@ class ConnectivityNode(Node):
         kwargs.setdefault("namespace", common.NAMESPACE)
         super().__init__("connectivity_node", **kwargs)
         common.declare_config_parameters(self)
+        common.default_sim_time(self)
         self.add_on_set_parameters_callback(common.refuse_config_changes)
 
         self.cfg = common.load_node_config(self)
@@ -70,7 +72,11 @@ class ConnectivityNode(Node):
         self._sub = self.create_subscription(PointCloud2, "edges", self._on_edges, common.QOS_EPOCH)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag = common.Diagnostics(self, self._diagnostics)
-        self._heartbeat = Heartbeat(self, self.cfg, lambda: self.next_epoch - 1)
+        self.integrity = Counters()
+        self._pin = PublisherPin(self, "edges", "link_service_node", self.integrity)
+        self._heartbeat = Heartbeat(self, self.cfg, lambda: self.next_epoch - 1, lambda: {
+            "held": self.held, "rejected": self.rejected, "duplicates": self.duplicates,
+            "forged": self.integrity.forged, "foreign": self.integrity.foreign})
         startup_line(self, self.cfg, f"{self.n_epochs} epochs, windows {list(self.cfg['analysis']['windows_s'])} s, "
                      f"{len(self.thresholds)} thresholds")
 
@@ -96,14 +102,15 @@ class ConnectivityNode(Node):
         return response
 
     def _on_edges(self, msg):
+        self._pin.check()
         try:
             rows = from_cloud(msg, EDGE_DTYPE)
             k = self.sim.epoch(msg.header.stamp)
             if not 0 <= k < self.n_epochs:
                 raise MessageError(f"epoch {k} outside the trace 0..{self.n_epochs - 1}")
-            n_st = self.scenario.n_stations
-            if rows.shape[0] and (int(rows["station_b"].max()) >= n_st or int(rows["station_a"].max()) >= n_st):
-                raise MessageError(f"station index beyond the {n_st} stations of the config")
+            reason = check_edge_rows(rows, self.scenario.n_stations, self.scenario.n_satellites)
+            if reason:
+                raise MessageError(reason)
         except MessageError as exc:
             self.rejected += 1
             self.get_logger().error(f"edges message rejected: {exc}", throttle_duration_sec=5.0)

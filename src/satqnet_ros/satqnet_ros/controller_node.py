@@ -37,8 +37,8 @@ calls ``<connectivity_node>/reset`` first and restarts once it confirms).
 """
 
 import math
+import re
 import time
-from pathlib import Path
 
 import numpy as np
 from rclpy.node import Node
@@ -56,6 +56,7 @@ from satqnet_core.streaming import Forecaster, TraceCollector
 from . import common
 from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, FORECAST_DTYPE, WAITS_DTYPE, WINDOW_DTYPE, MessageError,
                        SimTime, from_cloud, metrics_dtype, to_cloud)
+from .integrity import Counters, PublisherPin, integrity_block, verdict
 from .pipeline_watch import HEARTBEAT_PERIOD_S, Heartbeat, PipelineWatch, startup_line
 from .rundir import check_out_dir, claim_run_dir, twin_run_dir
 
@@ -72,7 +73,7 @@ class ControllerNode(Node):
         super().__init__("controller_node", **kwargs)
         common.declare_config_parameters(self)
         self.declare_parameter("mode", "lockstep", common.describe(
-            "lockstep | realtime | external; read at startup"))
+            "lockstep | realtime | external; read at startup", read_only=True))
         self.declare_parameter("real_time_factor", 1.0, common.float_range(
             1e-3, 1e6, "realtime mode: sim seconds per wall second"))
         self.declare_parameter("resend_timeout_s", 2.0, common.float_range(
@@ -80,13 +81,14 @@ class ControllerNode(Node):
         self.declare_parameter("lookahead_s", 600.0, common.float_range(
             0.0, 1e9, "sim seconds the forecast runs the engine ahead of the clock"))
         self.declare_parameter("forecast", True, common.describe(
-            "publish waits/forecast (costs one extra engine epoch per epoch); read at startup"))
+            "publish waits/forecast (costs one extra engine epoch per epoch); read at startup", read_only=True))
         self.declare_parameter("start_paused", False, common.describe(
-            "start paused at t_start (then ~/step or ~/pause false)"))
+            "start paused at t_start (then ~/step or ~/pause false); read at startup", read_only=True))
         self.declare_parameter("write_run_dir", True, common.describe(
-            "write summary.json and epochs.parquet at the horizon"))
+            "write summary.json and epochs.parquet at the horizon; read at startup", read_only=True))
         self.declare_parameter("out_dir", "", common.describe(
-            "run directory, new or empty ('' = runs/<UTC timestamp>-<config hash>-<namespace>, made unique)"))
+            "run directory, new or empty ('' = runs/<UTC timestamp>-<config hash>-<namespace>, made unique); "
+            "read at startup", read_only=True))
         self.declare_parameter("shutdown_when_done", True, common.describe(
             "exit once the run directory is written"))
         self.declare_parameter("finish_timeout_s", 30.0, common.float_range(
@@ -94,9 +96,10 @@ class ControllerNode(Node):
         self.declare_parameter("wait_for_pipeline", True, common.describe(
             "publish epoch 0 only once /clock, satellites and edges have subscribers and metrics a publisher"))
         self.declare_parameter("connectivity_node", "connectivity_node", common.describe(
-            "name of the connectivity node whose ~/reset is called on reset; read at startup"))
+            "name of the connectivity node whose ~/reset is called on reset; read at startup", read_only=True))
         self.add_on_set_parameters_callback(
             lambda params: common.refuse_config_changes(params, self._check_param))
+        self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self.mode = self.get_parameter("mode").value
         if self.mode not in MODES:
@@ -149,6 +152,11 @@ class ControllerNode(Node):
         self._leftover_pending = False
         self._refused = False
         self._closing = None
+        self.integrity = Counters()
+        self._pins = [PublisherPin(self, topic, "connectivity_node", self.integrity)
+                      for topic in ("metrics", "metrics/windows", "metrics/accumulation")]
+        if self.mode != "external":
+            self._pins.append(PublisherPin(self, "/clock", "controller_node", self.integrity))
         self._start_run()
         self._heartbeat = Heartbeat(self, self.cfg, lambda: self.k_pub)
         startup_line(self, self.cfg, f"{self.mode} mode, {self.n_epochs} epochs of {self.step_s:g} s"
@@ -161,8 +169,14 @@ class ControllerNode(Node):
             return f"{p.name} is read at startup only"
         return None
 
+    def _after_set_parameters(self, params):
+        # a new real_time_factor paces from the current epoch on (not from t_start)
+        if any(p.name == "real_time_factor" for p in params) and self._rt_started and not self.paused:
+            self._start_realtime()
+
     def _start_run(self):
         self.k_pub = -1
+        self._answered = -1  # the last published epoch whose metrics came back after it went out
         self._t_pub = 0.0
         self.collector.reset()
         if self.forecaster is not None:
@@ -282,11 +296,15 @@ class ControllerNode(Node):
         now = time.monotonic()
         if now - since < self.get_parameter("resend_timeout_s").value:
             return
+        key = re.sub(r"[0-9.]+ s\b", "", text)  # a new line when the stages' state changes, not their seconds
         last, t_last = self._watch_logged
-        if text != last or now - t_last > 10.0:
-            log = self.get_logger().error if "refused" in text or "missing" in text else self.get_logger().warn
-            log(f"waiting for the pipeline: {text}")
-            self._watch_logged = (text, now)
+        if key != last or now - t_last > 10.0:
+            # rclpy wants one severity per call site
+            if "refused" in text:
+                self.get_logger().error(f"waiting for the pipeline: {text}")
+            else:
+                self.get_logger().warn(f"waiting for the pipeline: {text}")
+            self._watch_logged = (key, now)
 
     def _check_leftover(self):
         """A connectivity node that holds epochs of an earlier run is reset before epoch 0."""
@@ -318,14 +336,21 @@ class ControllerNode(Node):
             self.redrives += 1
             self._redrive_until = max(self._redrive_until, self.k_pub)
             if self.paused or self._refused:
-                self.k_pub = e - 1
+                self.k_pub = self._answered = e - 1
             else:
                 self._publish_epoch(e)
-        elif not self.got_metrics[self.k_pub] and not self.paused:
+        elif self._answered != self.k_pub and not self.paused:
             self._clock_pub.publish(self.sim.clock(self.k_pub))
             self._t_pub = time.monotonic()
 
     def _tick(self):
+        for pin in self._pins:
+            pin.check()
+        if self.mode == "lockstep" and self.k_pub >= 0 and not self.finished:
+            reason = self._integrity()[1]
+            if reason:
+                self._fail(reason)
+                return
         if self.mode == "external" or self._resetting or self.finished:
             self._check_finish()
             return
@@ -340,7 +365,7 @@ class ControllerNode(Node):
                 self._watch_text = ""
                 self._advance()
             return
-        waiting = not self.got_metrics[self.k_pub]
+        waiting = self._answered != self.k_pub  # (a re-driven epoch's metrics are known, yet awaited)
         lockstep_like = self.mode == "lockstep" or not self._rt_started or self.k_pub == self.n_epochs - 1
         if waiting and lockstep_like and now - self._t_pub > self.get_parameter("resend_timeout_s").value:
             self.resends += 1
@@ -401,12 +426,18 @@ class ControllerNode(Node):
         k = int(r["k"])
         if k >= self.n_epochs or self._resetting:
             return
+        if self.mode == "lockstep" and k > self.k_pub:
+            self.rejected += 1
+            self.get_logger().error(f"metrics of epoch {k} rejected: its clock has not gone out (epoch {self.k_pub})",
+                                    throttle_duration_sec=5.0)
+            return
         if self.collector.add_metrics(k, r["lcc_frac"], r["city_frac"], r["S"], r["E"], r["n_edges"], r["held"]):
             self._watch_text = ""
             self._t_last_metrics = time.monotonic()
             if self._t_first_metrics is None:
                 self._t_first_metrics = self._t_last_metrics
         if k == self.k_pub:
+            self._answered = k
             self._advance()
         self._check_finish()
 
@@ -463,12 +494,20 @@ class ControllerNode(Node):
                 if not self.done.done():
                     self.done.set_result(1)
             return
+        if (self.mode == "lockstep" and not self.watch.beats_after(self._t_last_metrics)
+                and time.monotonic() - self._t_last_metrics < self._stale_s()):
+            return  # the stages' counters up to the last epoch are on their way
+        block, reason = self._integrity()
+        if reason:
+            self._fail(reason)
+            return
         self.finished = True
         self._ensure_run_dir()
         wall_s = time.perf_counter() - self._wall0
         steady_s = self._t_last_metrics - self._t_first_metrics
         result = RunResult.from_trace(self.scenario, self.collector.trace())
         summary = result.summary
+        summary["integrity"] = block
         summary["timing"] = {"front_end": f"twin/{self.mode}", "wall_s": round(wall_s, 4),
                              "epochs_per_s": round(self.n_epochs / max(wall_s, 1e-9), 4),
                              "steady_epochs_per_s": round((self.n_epochs - 1) / max(steady_s, 1e-9), 4),
@@ -486,6 +525,23 @@ class ControllerNode(Node):
             self.get_logger().info("run complete")
         if self.get_parameter("shutdown_when_done").value and not self.done.done():
             self.done.set_result(0)
+
+    def _integrity(self):
+        """The ``integrity`` block so far and the reason it fails this run (None = it does not)."""
+        own = {"held": int(self.held.sum()), "rejected": int(self.rejected), "duplicates": 0,
+               "forged": self.integrity.forged}
+        block = integrity_block(own, {name: st.counters for name, st in self.watch.stages.items()})
+        foreign = self.integrity.foreign + [f for st in self.watch.stages.values() for f in st.foreign]
+        return block, verdict(block, self.mode, foreign)
+
+    def _fail(self, reason):
+        """End the run now with status 1 and one line; the run directory stays INCOMPLETE with the reason."""
+        self.finished = True
+        self.get_logger().error(reason)
+        if self._run_dir is not None:
+            self._run_dir.mark_interrupted(reason)
+        if not self.done.done():
+            self.done.set_result(1)
 
     # --------------------------------------------------------------- services
 

@@ -17,6 +17,7 @@ from satqnet_core.scenario import Scenario
 
 from . import common
 from .messages import EDGE_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, MessageError, SimTime, from_cloud, to_cloud
+from .integrity import Counters, PublisherPin
 from .pipeline_watch import Heartbeat, startup_line
 
 __all__ = ["LinkServiceNode", "station_table", "edge_table", "main"]
@@ -53,6 +54,7 @@ class LinkServiceNode(Node):
         kwargs.setdefault("namespace", common.NAMESPACE)
         super().__init__("link_service_node", **kwargs)
         common.declare_config_parameters(self)
+        common.default_sim_time(self)
         self.add_on_set_parameters_callback(common.refuse_config_changes)
 
         cfg = common.load_node_config(self)
@@ -71,11 +73,15 @@ class LinkServiceNode(Node):
         self._pub = self.create_publisher(PointCloud2, "edges", common.QOS_EPOCH)
         self._sub = self.create_subscription(PointCloud2, "satellites", self._on_satellites, common.QOS_EPOCH)
         self._diag = common.Diagnostics(self, self._diagnostics)
-        self._heartbeat = Heartbeat(self, cfg, lambda: self.last_k)
+        self.integrity = Counters()
+        self._pin = PublisherPin(self, "satellites", "orbit_node", self.integrity)
+        self._heartbeat = Heartbeat(self, cfg, lambda: self.last_k, lambda: {
+            "rejected": self.rejected, "forged": self.integrity.forged, "foreign": self.integrity.foreign})
         startup_line(self, cfg, f"{self.scenario.n_stations} ground stations, policy "
                      f"{self.scenario.policy} T = {self.scenario.terminals}")
 
     def _on_satellites(self, msg):
+        self._pin.check()
         try:
             rows = from_cloud(msg, SATELLITE_DTYPE)
             if rows.shape[0] != self.scenario.n_satellites:

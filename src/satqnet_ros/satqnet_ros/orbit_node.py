@@ -23,6 +23,7 @@ from satqnet_core.scenario import Scenario
 
 from . import common
 from .messages import SATELLITE_DTYPE, MessageError, SimTime, to_cloud
+from .integrity import Counters, PublisherPin
 from .pipeline_watch import ClockWatch, Heartbeat, startup_line
 
 __all__ = ["OrbitNode", "main"]
@@ -41,8 +42,10 @@ class OrbitNode(Node):
         kwargs.setdefault("namespace", common.NAMESPACE)
         super().__init__("orbit_node", **kwargs)
         common.declare_config_parameters(self)
+        common.default_sim_time(self)
         self.declare_parameter("block_epochs", BATCH_BLOCK_EPOCHS, common.int_range(
-            1, 4096, f"epochs propagated per vectorised call; {BATCH_BLOCK_EPOCHS} matches `satqnet run` bit for bit"))
+            1, 4096, f"epochs propagated per vectorised call; {BATCH_BLOCK_EPOCHS} matches `satqnet run` bit for bit; "
+            "read at startup", read_only=True))
         self.add_on_set_parameters_callback(
             lambda params: common.refuse_config_changes(params, self._check_param))
 
@@ -64,7 +67,10 @@ class OrbitNode(Node):
         self._pub = self.create_publisher(PointCloud2, "satellites", common.QOS_EPOCH)
         self._sub = self.create_subscription(Clock, "/clock", self._on_clock, common.QOS_CLOCK_SUB)
         self._diag = common.Diagnostics(self, self._diagnostics)
-        self._heartbeat = Heartbeat(self, cfg, lambda: self.last_k)
+        self.integrity = Counters()
+        self._pin = PublisherPin(self, "/clock", "controller_node", self.integrity)
+        self._heartbeat = Heartbeat(self, cfg, lambda: self.last_k, lambda: {
+            "rejected": self.rejected, "forged": self.integrity.forged, "foreign": self.integrity.foreign})
         self._clock_watch = ClockWatch(self, "/clock")
         startup_line(self, cfg, f"{self.scenario.n_satellites} satellites, {self.n_epochs} epochs of "
                      f"{self.scenario.step_s:g} s")
@@ -85,6 +91,7 @@ class OrbitNode(Node):
         return self._pos[k - k0]
 
     def _on_clock(self, msg):
+        self._pin.check()
         try:
             k = self.sim.epoch(msg.clock)
         except MessageError as exc:

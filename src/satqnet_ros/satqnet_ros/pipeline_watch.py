@@ -4,8 +4,9 @@ Every node of a twin publishes a heartbeat on ``pipeline/heartbeat`` (in its
 namespace) every :data:`HEARTBEAT_PERIOD_S` of wall time and once at start:
 a ``diagnostic_msgs/DiagnosticStatus`` whose ``name`` is the stage (node
 name), ``hardware_id`` an id of this process's instance of the node, and
-whose values carry the ``config_hash`` (of the resolved simulation config)
-and ``epoch`` (the last epoch the stage finished, -1 before the first).
+whose values carry the ``config_hash`` (of the resolved simulation config),
+``epoch`` (the last epoch the stage finished, -1 before the first) and the
+stage's integrity counters (:mod:`satqnet_ros.integrity`).
 
 The controller keeps the latest heartbeat of each pipeline stage
 (:class:`PipelineWatch`) and, when the current epoch does not come back in
@@ -28,6 +29,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from satqnet_core.config import config_hash
 
 from .common import WallTimer
+from .integrity import COUNTER_KEYS
 
 __all__ = ["HEARTBEAT_TOPIC", "HEARTBEAT_PERIOD_S", "STAGES", "QOS_HEARTBEAT", "Heartbeat", "StageState",
            "PipelineWatch", "ClockWatch", "startup_line"]
@@ -54,11 +56,15 @@ class Heartbeat:
         The node's resolved config (its hash goes out with every beat).
     epoch : callable
         ``epoch() -> int``: the last epoch the stage finished (-1 = none).
+    counters : callable, optional
+        ``counters() -> dict``: integrity counters (``held``, ``rejected``,
+        ``duplicates``, ``forged``: ints; ``foreign``: list of str).
     """
 
-    def __init__(self, node, cfg, epoch):
+    def __init__(self, node, cfg, epoch, counters=None):
         self._node = node
         self._epoch = epoch
+        self._counters = counters
         self.config_hash = config_hash(cfg)
         self.instance = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
         self._pub = node.create_publisher(DiagnosticStatus, HEARTBEAT_TOPIC, QOS_HEARTBEAT)
@@ -70,13 +76,15 @@ class Heartbeat:
                               message="alive")
         st.values = [KeyValue(key="config_hash", value=self.config_hash),
                      KeyValue(key="epoch", value=str(int(self._epoch())))]
+        for key, value in (self._counters() if self._counters is not None else {}).items():
+            st.values.append(KeyValue(key=key, value="\n".join(value) if key == "foreign" else str(int(value))))
         self._pub.publish(st)
 
 
 class StageState:
     """The latest heartbeat of one stage."""
 
-    __slots__ = ("name", "instance", "config_hash", "epoch", "t_wall", "restarts")
+    __slots__ = ("name", "instance", "config_hash", "epoch", "t_wall", "restarts", "counters", "foreign")
 
     def __init__(self, name):
         self.name = name
@@ -85,6 +93,8 @@ class StageState:
         self.epoch = -1
         self.t_wall = None
         self.restarts = 0
+        self.counters = {}
+        self.foreign = []
 
 
 class PipelineWatch:
@@ -124,6 +134,8 @@ class PipelineWatch:
         st.instance = msg.hardware_id
         st.config_hash = values.get("config_hash")
         st.epoch = epoch
+        st.counters = {k: int(v) for k, v in values.items() if k in COUNTER_KEYS and v.lstrip("-").isdigit()}
+        st.foreign = [f for f in values.get("foreign", "").split("\n") if f]
         st.t_wall = time.monotonic()
         if restarted:
             st.restarts += 1
@@ -134,6 +146,10 @@ class PipelineWatch:
     def _in_graph(self, name):
         ns = self._node.get_namespace()
         return any(n == name and s == ns for n, s in self._node.get_node_names_and_namespaces())
+
+    def beats_after(self, t):
+        """Every stage has sent a heartbeat since monotonic time ``t`` (its counters are current)."""
+        return all(st.t_wall is not None and st.t_wall > t for st in self.stages.values())
 
     def mismatched(self):
         """One line per stage whose config hash differs from the controller's (those are refused)."""

@@ -182,6 +182,7 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
     apply_dds_environment()  # before rclpy.init: rcl reads the discovery range there
     import rclpy
     from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
     from tqdm import tqdm
 
     from .common import make_executor, namespace_ros_args, normalize_namespace
@@ -189,6 +190,7 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
     from .controller_node import ControllerNode
     from .link_service_node import LinkServiceNode
     from .orbit_node import OrbitNode
+    from .shutdown import StopSignals
 
     ctrl = dict(controller or {})
     if out_dir is not None:
@@ -208,7 +210,8 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
 
     t0 = time.perf_counter()
     context = rclpy.Context()
-    rclpy.init(args=["satqnet_twin"], context=context)
+    stop = StopSignals().__enter__()  # SIGINT sets a flag; raised below, outside rclpy's C++ executor
+    rclpy.init(args=["satqnet_twin"], context=context, signal_handler_options=SignalHandlerOptions.NO)
     procs, nodes, tmp = [], [], None
     bar = None
     rc = 1
@@ -234,12 +237,14 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
                    mininterval=0.5, file=sys.stderr, dynamic_ncols=True)
         shown = 0
         while not ctl.done.done():
+            if stop.signum is not None:
+                raise KeyboardInterrupt
             ex.spin_once(timeout_sec=0.1)
             if ctl.epochs_done != shown:
                 bar.update(ctl.epochs_done - shown)
                 shown = ctl.epochs_done
             for name, p in zip(PIPELINE_NODES, procs):
-                if p.poll() is not None:
+                if p.poll() is not None and stop.signum is None:
                     raise StageExited(f"{stage_exit_text(name, p.returncode)} before the run ended")
         rc = int(ctl.done.result())
         summary, run_path = ctl.summary, ctl.run_path
@@ -255,5 +260,6 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
         _stop(procs)
         if tmp is not None:
             tmp.cleanup()
+        stop.__exit__(None, None, None)
     return TwinResult(summary=summary, run_path=run_path, wall_s=time.perf_counter() - t0, returncode=rc)
 
