@@ -45,7 +45,7 @@ def test_round_trip_is_exact(dtype, n):
     stamp = Time(sec=1767225600, nanosec=5)
     msg = m.to_cloud(table, stamp)
     assert (msg.height, msg.width, msg.point_step) == (1, n, dtype.itemsize)
-    assert msg.header.frame_id == "earth_fixed" and msg.header.stamp == stamp
+    assert msg.header.frame_id == "earth" and msg.header.stamp == stamp
     assert [f.name for f in msg.fields] == list(dtype.names)
     assert [f.offset for f in msg.fields] == [dtype.fields[k][1] for k in dtype.names]
     back = m.from_cloud(msg, dtype)

@@ -131,7 +131,7 @@ def test_late_joiner_gets_ground_stations(rclpy_context, graph, batch):
     msg = got[0]
     rows = messages.from_cloud(msg, messages.STATION_DTYPE)
     assert rows.tobytes() == station_table(batch["scenario"]).tobytes()
-    assert msg.header.frame_id == "earth_fixed"
+    assert msg.header.frame_id == "earth"  # REP 105
     assert msg.header.stamp == messages.SimTime.from_config(batch["cfg"]).stamp(0)
     assert int(rows["city"].sum()) == batch["scenario"].n_cities
 

@@ -30,7 +30,7 @@ from rosutil import spin_until  # noqa: E402
 
 from satqnet_ros.twin import child_env  # noqa: E402
 
-SMALL = ["time.horizon_s=300", "constellation.planes=12", "constellation.sats_per_plane=10",
+SMALL = ["time.horizon_s=1200", "constellation.planes=12", "constellation.sats_per_plane=10",
          "analysis.windows_s=[1, 10, 60]"]
 TRIES = int(os.environ.get("SATQNET_SIGINT_TRIES", "4"))
 DEADLINE_S = 60.0  # bounds a broken test; measures nothing
@@ -65,7 +65,7 @@ def test_sigint_at_random_moments_exits_cleanly(processes, tmp_path, rclpy_conte
                 cmd.append("--processes")
             proc = subprocess.Popen(cmd, env=child_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                     text=True)
-            delay_s = rng.uniform(0.5, 10.0)
+            delay_s = rng.uniform(0.5, 8.0)
             spin_until(ex, lambda: proc.poll() is not None, delay_s)
             proc.send_signal(signal.SIGINT)
             try:
@@ -76,8 +76,13 @@ def test_sigint_at_random_moments_exits_cleanly(processes, tmp_path, rclpy_conte
                 pytest.fail(f"try {i}: no exit {DEADLINE_S} s after SIGINT at {delay_s:.1f} s")
             spin_until(ex, lambda: False, 0.5)  # the last diagnostics land
             outcomes.append((round(delay_s, 1), proc.returncode, last.get(name, "")))
-            assert proc.returncode in (0, 130), (i, delay_s, err)
-            assert "Traceback" not in err and "terminate called" not in err, err
+            (tmp_path / f"try{i}.err").write_text(err)
+            tail = "\n".join(line for line in err.splitlines() if not line.startswith("["))[-3000:]
+            # -2: SIGINT during the interpreter's exit after a finished run (Python has
+            # restored the default action by then); a shell reports it as 130 too
+            finished = (tmp_path / f"run{i}" / "summary.json").is_file()
+            assert proc.returncode in (0, 130) or (proc.returncode == -2 and finished), (i, delay_s, tail)
+            assert "Traceback" not in err and "terminate called" not in err, (i, delay_s, tail)
             if name in last:
                 assert last[name].startswith(("done", "interrupted")), (i, last[name])
             time.sleep(0.2)

@@ -50,6 +50,7 @@ __all__ = [
     "QOS_CLOCK_SUB",
     "QOS_EPOCH",
     "QOS_TABLE",
+    "QOS_RESULTS",
     "QOS_LATCHED",
     "CONFIG_PARAMETERS",
     "describe",
@@ -142,6 +143,12 @@ QOS_EPOCH = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
 # Result tables (metrics, windows, accumulation, waits): nothing may be lost
 # (the controller rebuilds the trace from them), so a deep reliable history.
 QOS_TABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# Publishers of the result tables: the same, transient-local, so a late joiner
+# that asks for transient-local gets the latest records (up to 1000); the
+# controller's own subscriptions stay volatile (QOS_TABLE), so a new
+# controller never reads an earlier run's rows.
+QOS_RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Published once (ground_stations): late joiners get the last sample.
 QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -272,11 +279,15 @@ class Diagnostics:
     values : callable
         ``values() -> (level, message, dict)``; level a DiagnosticStatus byte.
     period_s : float
+    stamp : callable, optional
+        ``stamp() -> builtin_interfaces/Time`` (default: the node's clock,
+        sim time where ``use_sim_time``); the controller passes its epoch's.
     """
 
-    def __init__(self, node, values, period_s=1.0):
+    def __init__(self, node, values, period_s=1.0, stamp=None):
         self._node = node
         self._values = values
+        self._stamp = stamp
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._timer = WallTimer.create(node, period_s, self.publish)
         self._name = f"satqnet: {node.get_fully_qualified_name()}"
@@ -287,7 +298,7 @@ class Diagnostics:
                               hardware_id=self._node.get_fully_qualified_name())
         st.values = [KeyValue(key=str(k), value=str(v)) for k, v in kv.items()]
         arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self._node.get_clock().now().to_msg()
+        arr.header.stamp = self._stamp() if self._stamp is not None else self._node.get_clock().now().to_msg()
         self._pub.publish(arr)
 
 

@@ -66,9 +66,9 @@ class ConnectivityNode(Node):
         self._acc_theta = np.concatenate([self.thresholds, self.thresholds])
         self._clear()
 
-        self._metrics_pub = self.create_publisher(PointCloud2, "metrics", common.QOS_TABLE)
-        self._windows_pub = self.create_publisher(PointCloud2, "metrics/windows", common.QOS_TABLE)
-        self._accum_pub = self.create_publisher(PointCloud2, "metrics/accumulation", common.QOS_TABLE)
+        self._metrics_pub = self.create_publisher(PointCloud2, "metrics", common.QOS_RESULTS)
+        self._windows_pub = self.create_publisher(PointCloud2, "metrics/windows", common.QOS_RESULTS)
+        self._accum_pub = self.create_publisher(PointCloud2, "metrics/accumulation", common.QOS_RESULTS)
         self._sub = self.create_subscription(PointCloud2, "edges", self._on_edges, common.QOS_EPOCH)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag = common.Diagnostics(self, self._diagnostics)

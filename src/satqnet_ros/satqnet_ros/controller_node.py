@@ -57,7 +57,7 @@ from . import common
 from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, FORECAST_DTYPE, WAITS_DTYPE, WINDOW_DTYPE, MessageError,
                        SimTime, from_cloud, metrics_dtype, to_cloud)
 from .integrity import Counters, PublisherPin, integrity_block, verdict
-from .pipeline_watch import HEARTBEAT_PERIOD_S, Heartbeat, PipelineWatch, startup_line
+from .pipeline_watch import HEARTBEAT_PERIOD_S, Heartbeat, PipelineWatch, missing_subscribers, startup_line
 from .rundir import check_out_dir, claim_run_dir, twin_run_dir
 
 __all__ = ["ControllerNode", "main"]
@@ -95,6 +95,9 @@ class ControllerNode(Node):
             0.1, 3600.0, "wall seconds to wait for missing rows after the last epoch"))
         self.declare_parameter("wait_for_pipeline", True, common.describe(
             "publish epoch 0 only once /clock, satellites and edges have subscribers and metrics a publisher"))
+        self.declare_parameter("wait_for_subscribers", [""], common.describe(
+            "before epoch 0, wait for these subscriptions of `metrics` besides the controller's: node names, "
+            "or a number N = at least N subscriptions ([''] = none)"))
         self.declare_parameter("connectivity_node", "connectivity_node", common.describe(
             "name of the connectivity node whose ~/reset is called on reset; read at startup", read_only=True))
         self.add_on_set_parameters_callback(
@@ -128,8 +131,8 @@ class ControllerNode(Node):
         else:
             self._clock_sub = self.create_subscription(Clock, "/clock", self._on_external_clock,
                                                        common.QOS_CLOCK_SUB)
-        self._waits_pub = self.create_publisher(PointCloud2, "waits", common.QOS_TABLE)
-        self._forecast_pub = self.create_publisher(PointCloud2, "waits/forecast", common.QOS_TABLE)
+        self._waits_pub = self.create_publisher(PointCloud2, "waits", common.QOS_RESULTS)
+        self._forecast_pub = self.create_publisher(PointCloud2, "waits/forecast", common.QOS_RESULTS)
         self._subs = [
             self.create_subscription(PointCloud2, "metrics", self._on_metrics, common.QOS_TABLE),
             self.create_subscription(PointCloud2, "metrics/windows", self._on_windows, common.QOS_TABLE),
@@ -142,7 +145,8 @@ class ControllerNode(Node):
             Trigger, f"{self.get_parameter('connectivity_node').value}/reset")
         self._timer = common.WallTimer.create(self, 0.02, self._tick)
         self._rt_timer = None
-        self._diag = common.Diagnostics(self, self._diagnostics)
+        self._diag = common.Diagnostics(self, self._diagnostics,
+                                        stamp=lambda: self.sim.stamp(min(max(self.k_pub, 0), self.n_epochs - 1)))
         self._resetting = False
         self.watch = PipelineWatch(self, self.cfg, on_restart=self._on_stage_restart)
         self._t_started = time.monotonic()
@@ -278,6 +282,10 @@ class ControllerNode(Node):
             return False
         if not (self.count_subscribers("/clock") > 0 and self.count_subscribers("satellites") > 0
                 and self.count_subscribers("edges") > 0 and self.count_publishers("metrics") > 0):
+            return False
+        waiting = missing_subscribers(self, "metrics", self.get_parameter("wait_for_subscribers").value)
+        if waiting:
+            self._report(waiting, self._t_started)
             return False
         if not self._leftover_checked:
             return self._check_leftover()

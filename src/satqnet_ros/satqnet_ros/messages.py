@@ -11,7 +11,7 @@ view of ``msg.data``. No per-row Python loop either way.
 
 The ``*_DTYPE`` constants below are the topic contract (README "Topic
 contract"). Criteria are coded as :data:`CRITERION_CODE`; ECEF coordinates
-are float64 metres in the ``earth_fixed`` frame (float32 would resolve only
+are float64 metres in the ``earth`` frame (float32 would resolve only
 about 0.5 m at the Earth's radius).
 
 Sim time: epoch k is stamped ``t_start + k*dt`` (UTC, as
@@ -51,7 +51,7 @@ __all__ = [
     "SimTime",
 ]
 
-FRAME_ID = "earth_fixed"  # ECEF (REP 103 "earth" convention): x to (0 N, 0 E), z to the north pole
+FRAME_ID = "earth"  # ECEF, REP 105's name for it: x to (0 N, 0 E), z to the north pole
 
 CRITERIA = ("city", "lcc")
 CRITERION_CODE = {name: i for i, name in enumerate(CRITERIA)}

@@ -3,7 +3,7 @@
 Parameters -> :class:`satqnet_core.scenario.Scenario` -> on each /clock
 message on the epoch grid, the positions of epoch k from
 :meth:`Scenario.satellite_ecef_m` (MODEL.md s2), published as the
-``satellites`` table (x, y, z float64 metres in ``earth_fixed``; shell,
+``satellites`` table (x, y, z float64 metres in ``earth``; shell,
 plane, slot) stamped with the epoch's sim time.
 
 Positions are propagated in blocks of ``block_epochs`` aligned exactly as

@@ -32,7 +32,7 @@ from .common import WallTimer
 from .integrity import COUNTER_KEYS
 
 __all__ = ["HEARTBEAT_TOPIC", "HEARTBEAT_PERIOD_S", "STAGES", "QOS_HEARTBEAT", "Heartbeat", "StageState",
-           "PipelineWatch", "ClockWatch", "startup_line"]
+           "PipelineWatch", "ClockWatch", "startup_line", "missing_subscribers"]
 
 HEARTBEAT_TOPIC = "pipeline/heartbeat"
 HEARTBEAT_PERIOD_S = 0.25
@@ -187,6 +187,34 @@ class PipelineWatch:
             if st.epoch < k_wait:
                 return [f"{name} is stalled at epoch {st.epoch} (the controller waits for epoch {k_wait})"]
         return []
+
+
+def missing_subscribers(node, topic, wanted):
+    """Lines naming the subscriptions of ``topic`` that ``wanted`` asks for and the graph lacks.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The publisher's side (its own subscriptions of ``topic`` do not count).
+    topic : str
+    wanted : sequence of str
+        Node names (any namespace), or a number N: at least N other subscriptions.
+    """
+    wanted = [str(w).strip() for w in wanted or () if str(w).strip()]
+    if not wanted:
+        return []
+    name = node.resolve_topic_name(topic)
+    me = (node.get_name(), node.get_namespace())
+    subs = [(i.node_name, i.node_namespace) for i in node.get_subscriptions_info_by_topic(name)
+            if (i.node_name, i.node_namespace) != me]
+    out = []
+    for w in wanted:
+        if w.isdigit():
+            if len(subs) < int(w):
+                out.append(f"wait_for_subscribers: {len(subs)} of {int(w)} subscriptions of {name}")
+        elif not any(n == w for n, _ in subs):
+            out.append(f"wait_for_subscribers: {w} does not subscribe {name} yet")
+    return out
 
 
 class ClockWatch:

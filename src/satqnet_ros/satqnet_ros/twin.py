@@ -122,19 +122,21 @@ def stage_exit_text(name, returncode):
 
 
 def _die_with_parent():
-    """Child-side: get SIGINT when the parent dies (Linux), so no node outlives its twin."""
+    """Child-side: get SIGTERM when the parent dies (Linux), so no node outlives its twin."""
     try:
         import ctypes
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGINT)  # PR_SET_PDEATHSIG
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # not Linux/glibc: the parent's finally still stops them
         pass
 
 
 def _stop(procs, timeout_s=10.0):
+    # SIGTERM: a node still importing ends silently (SIGINT would print a KeyboardInterrupt
+    # traceback there); a running one closes cleanly (satqnet_ros.shutdown)
     for p in procs:
         if p.poll() is None:
-            p.send_signal(signal.SIGINT)
+            p.send_signal(signal.SIGTERM)
     deadline = time.monotonic() + timeout_s
     for p in procs:
         try:
@@ -221,8 +223,10 @@ def run_twin(config_file=None, overrides=(), processes=False, out_dir=None, cont
             pfile = write_params_file(Path(tmp.name) / "twin_params.yaml", params, ns)
             env = child_env()
             for name in PIPELINE_NODES:
+                # a session of their own: a Ctrl-C in the terminal reaches this process only,
+                # which then stops them (_stop)
                 procs.append(subprocess.Popen(node_command(name, pfile, namespace=ns), env=env,
-                                              preexec_fn=_die_with_parent))
+                                              preexec_fn=_die_with_parent, start_new_session=True))
         else:
             for name, cls in zip(PIPELINE_NODES, (OrbitNode, LinkServiceNode, ConnectivityNode)):
                 nodes.append(cls(context=context, namespace=ns, cli_args=remap,
