@@ -181,6 +181,9 @@ def test_runtime_changes_are_refused_with_the_reason(rclpy_context, graph, tmp_p
     assert not res.successful  # outside the descriptor's FloatingPointRange
     (res,) = ctl.set_parameters([Parameter("real_time_factor", value=10.0)])
     assert res.successful
+    ctl.k_pub = 5  # as if the run were under way
+    (res,) = ctl.set_parameters([Parameter("wait_for_pipeline", value=False)])
+    assert not res.successful and "before epoch 0 only" in res.reason
 
 
 def test_pause_step_and_reset(rclpy_context, graph, batch, tmp_path):

@@ -171,6 +171,8 @@ class ControllerNode(Node):
     def _check_param(self, p):
         if p.name in ("mode", "forecast", "connectivity_node"):
             return f"{p.name} is read at startup only"
+        if p.name in ("wait_for_pipeline", "wait_for_subscribers") and self.k_pub >= 0:
+            return f"{p.name} applies before epoch 0 only (the run is at epoch {self.k_pub}; ~/reset to start again)"
         return None
 
     def _after_set_parameters(self, params):
