@@ -116,10 +116,12 @@ def graph(rclpy_context):
 
 
 def _same_summary(twin, batch):
-    """The twin's summary equals the batch one apart from ``timing`` (the stranded-city keys included)."""
-    twin = {k: v for k, v in twin.items() if k != "timing"}
-    assert set(twin) == set(batch) - {"timing"}, set(twin) ^ (set(batch) - {"timing"})
-    return twin == {k: v for k, v in batch.items() if k != "timing"}
+    """The twin's summary equals the batch one apart from ``timing`` and the twin's ``integrity`` block
+    (the stranded-city keys included)."""
+    twin = {k: v for k, v in twin.items() if k not in ("timing", "integrity")}
+    batch = {k: v for k, v in batch.items() if k != "timing"}
+    assert set(twin) == set(batch), set(twin) ^ set(batch)
+    return twin == batch
 
 
 def test_late_joiner_gets_ground_stations(rclpy_context, graph, batch):
@@ -135,7 +137,7 @@ def test_late_joiner_gets_ground_stations(rclpy_context, graph, batch):
     msg = got[0]
     rows = messages.from_cloud(msg, messages.STATION_DTYPE)
     assert rows.tobytes() == station_table(batch["scenario"]).tobytes()
-    assert msg.header.frame_id == "earth"
+    assert msg.header.frame_id == "earth"  # REP 105
     assert msg.header.stamp == messages.SimTime.from_config(batch["cfg"]).stamp(0)
     assert int(rows["n_cities"].sum()) == batch["scenario"].n_cities
 
@@ -176,13 +178,19 @@ def test_runtime_changes_are_refused_with_the_reason(rclpy_context, graph, tmp_p
         {"write_run_dir": False, "forecast": False}, sim_time=False))
     graph([ctl])
     (res,) = ctl.set_parameters([Parameter("time.horizon_s", value=60.0)])
-    assert not res.successful and "read at startup" in res.reason
+    assert not res.successful and "read-only" in res.reason and "time.horizon_s" in res.reason
     (res,) = ctl.set_parameters([Parameter("mode", value="realtime")])
-    assert not res.successful and "startup" in res.reason
+    assert not res.successful and "read-only" in res.reason
+    for name, value in (("use_sim_time", True), ("out_dir", "/tmp/x"), ("start_paused", True)):
+        (res,) = ctl.set_parameters([Parameter(name, value=value)])
+        assert not res.successful and ("read-only" in res.reason or "read at startup" in res.reason), name
     (res,) = ctl.set_parameters([Parameter("real_time_factor", value=-1.0)])
     assert not res.successful  # outside the descriptor's FloatingPointRange
     (res,) = ctl.set_parameters([Parameter("real_time_factor", value=10.0)])
     assert res.successful
+    ctl.k_pub = 5  # as if the run were under way
+    (res,) = ctl.set_parameters([Parameter("wait_for_pipeline", value=False)])
+    assert not res.successful and "before epoch 0 only" in res.reason
 
 
 def test_pause_step_and_reset(rclpy_context, graph, batch, tmp_path):
@@ -340,6 +348,7 @@ def test_realtime_mode_paces_and_accounts_for_drops(rclpy_context, graph, batch,
     timing = ctl.summary["timing"]
     assert timing["front_end"] == "twin/realtime"
     assert timing["dropped_epochs"] == int(ctl.held.sum())
+    assert ctl.summary["integrity"]["held"] == int(ctl.held.sum())  # held epochs reported, the run still exits 0
     # 120 sim s at 60x take 2 wall s at least: the clock followed the wall, not the pipeline
     assert timing["wall_s"] >= (batch["scenario"].n_epochs - 1) / 60.0
     if timing["dropped_epochs"] == 0:  # the pipeline kept up: nothing differs from the batch

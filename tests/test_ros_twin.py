@@ -44,10 +44,12 @@ def batch_summary():
 
 
 def _same_summary(twin, batch):
-    """The twin's summary equals the batch one apart from ``timing`` (the stranded-city keys included)."""
-    twin = {k: v for k, v in twin.items() if k != "timing"}
-    assert set(twin) == set(batch) - {"timing"}, set(twin) ^ (set(batch) - {"timing"})
-    return twin == {k: v for k, v in batch.items() if k != "timing"}
+    """The twin's summary equals the batch one apart from ``timing`` and the twin's ``integrity`` block
+    (the stranded-city keys included)."""
+    twin = {k: v for k, v in twin.items() if k not in ("timing", "integrity")}
+    batch = {k: v for k, v in batch.items() if k != "timing"}
+    assert set(twin) == set(batch), set(twin) ^ set(batch)
+    return twin == batch
 
 
 class _Processes:
@@ -107,6 +109,10 @@ def test_four_processes_in_lockstep_reproduce_the_batch_summary(processes, tmp_p
     assert _same_summary(summary, batch_summary)
     assert summary["timing"]["front_end"] == "twin/lockstep"
     assert summary["timing"]["dropped_epochs"] == 0
+    assert list(summary)[-2:] == ["integrity", "timing"]
+    integrity = summary["integrity"]
+    assert (integrity["held"], integrity["rejected"], integrity["forged"]) == (0, 0, 0)
+    assert set(integrity["by_stage"]) == {"orbit_node", "link_service_node", "connectivity_node"}
     assert not (tmp_path / "run" / "INCOMPLETE").exists()
     assert (tmp_path / "run" / "epochs.parquet").is_file()
 

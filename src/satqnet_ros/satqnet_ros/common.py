@@ -27,6 +27,7 @@ plus UDP on 127.0.0.1 only) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`
 
 import json
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -41,16 +42,22 @@ from satqnet_core.errors import ConfigError, SatqnetError
 
 __all__ = [
     "NAMESPACE",
+    "DEFAULT_NAMESPACE",
+    "normalize_namespace",
+    "clock_topic",
+    "namespace_ros_args",
     "QOS_CLOCK",
     "QOS_CLOCK_SUB",
     "QOS_EPOCH",
     "QOS_TABLE",
+    "QOS_RESULTS",
     "QOS_LATCHED",
     "CONFIG_PARAMETERS",
     "describe",
     "float_range",
     "int_range",
     "declare_config_parameters",
+    "default_sim_time",
     "load_node_config",
     "config_overrides",
     "refuse_config_changes",
@@ -69,6 +76,60 @@ __all__ = [
 ]
 
 NAMESPACE = "satqnet"
+DEFAULT_NAMESPACE = "/" + NAMESPACE
+_NS_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def normalize_namespace(namespace):
+    """``"twin2"``, ``"/twin2/"`` -> ``"/twin2"``; raises ConfigError on a name ROS refuses.
+
+    Parameters
+    ----------
+    namespace : str or None
+        A twin's namespace (None or '' = :data:`DEFAULT_NAMESPACE`).
+    """
+    text = str(namespace or "").strip()
+    tokens = [t for t in text.strip("/").split("/")] if text.strip("/") else []
+    if not text:
+        return DEFAULT_NAMESPACE
+    if not tokens or not all(_NS_TOKEN.fullmatch(t) for t in tokens):
+        raise ConfigError("namespace", namespace, "a ROS namespace: /-separated names of letters, digits "
+                          "and _ , each starting with a letter or _ (e.g. /twin2)")
+    return "/" + "/".join(tokens)
+
+
+def clock_topic(namespace):
+    """The sim clock of a twin: ``/clock`` for the default ``/satqnet``, else ``<namespace>/clock``.
+
+    The default twin keeps the global /clock that ``use_sim_time`` users
+    expect; every other twin has a clock of its own, so N twins share a
+    domain without driving each other's nodes.
+    """
+    ns = normalize_namespace(namespace)
+    return "/clock" if ns == DEFAULT_NAMESPACE else f"{ns}/clock"
+
+
+def namespace_ros_args(namespace, with_ns=True):
+    """``--ros-args`` rules putting a node into a twin: ``-r __ns:=NS`` and the /clock remap.
+
+    Parameters
+    ----------
+    namespace : str
+    with_ns : bool
+        Include ``-r __ns:=NS`` (False for nodes built with ``namespace=``).
+
+    Returns
+    -------
+    list of str
+        Arguments that follow ``--ros-args`` (empty /clock remap for the
+        default namespace).
+    """
+    ns = normalize_namespace(namespace)
+    out = ["-r", f"__ns:={ns}"] if with_ns else []
+    clock = clock_topic(ns)
+    if clock != "/clock":
+        out += ["-r", f"/clock:={clock}"]
+    return out
 
 # /clock is published reliable keep-last(1) and read best-effort keep-last(1),
 # like rclcpp's ClockQoS: our subscribers then also match best-effort clock
@@ -82,6 +143,12 @@ QOS_EPOCH = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
 # Result tables (metrics, windows, accumulation, waits): nothing may be lost
 # (the controller rebuilds the trace from them), so a deep reliable history.
 QOS_TABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# Publishers of the result tables: the same, transient-local, so a late joiner
+# that asks for transient-local gets the latest records (up to 1000); the
+# controller's own subscriptions stay volatile (QOS_TABLE), so a new
+# controller never reads an earlier run's rows.
+QOS_RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Published once (ground_stations): late joiners get the last sample.
 QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -90,7 +157,7 @@ QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
 _NOT_PARAMETERS = {("constellation", "shells"), ("ground", "regions")}
 CONFIG_PARAMETERS = tuple(f"{sect}.{key}" for sect, keys in DEFAULTS.items() for key in keys
                           if (sect, key) not in _NOT_PARAMETERS)
-_STARTUP_ONLY = {"config_file", "overrides", "executor", *CONFIG_PARAMETERS}
+_STARTUP_ONLY = {"config_file", "overrides", "executor", "use_sim_time", *CONFIG_PARAMETERS}
 
 
 def describe(text, read_only=False, **kw):
@@ -103,24 +170,31 @@ def float_range(lo, hi, text):
     return describe(text, floating_point_range=[FloatingPointRange(from_value=float(lo), to_value=float(hi))])
 
 
-def int_range(lo, hi, text):
+def int_range(lo, hi, text, read_only=False):
     """Descriptor of an integer parameter limited to [lo, hi]."""
-    return describe(text, integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi), step=1)])
+    return describe(text, read_only=read_only,
+                    integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi), step=1)])
 
 
 def declare_config_parameters(node):
     """Declare ``config_file``, ``overrides``, one parameter per config key, ``executor``."""
     node.declare_parameter("executor", "events", describe(
         "executable only: events (rclpy's EventsExecutor, about 1.5x faster here) | single "
-        "(SingleThreadedExecutor); read at startup"))
+        "(SingleThreadedExecutor); read at startup", read_only=True))
     node.declare_parameter("config_file", "", describe(
-        "run config YAML of `satqnet run` ('' = the shipped config/baseline.yaml); read at startup"))
+        "run config YAML of `satqnet run` ('' = the shipped config/baseline.yaml); read at startup", read_only=True))
     node.declare_parameter("overrides", Parameter.Type.STRING_ARRAY, describe(
-        "config overrides key.path=value, like `satqnet run --set`; read at startup"))
+        "config overrides key.path=value, like `satqnet run --set`; read at startup", read_only=True))
     for name in CONFIG_PARAMETERS:
         node.declare_parameter(name, None, describe(
             f"config key {name} (MODEL.md s11); unset = value from config_file/overrides; read at startup",
-            dynamic_typing=True))
+            read_only=True, dynamic_typing=True))
+
+
+def default_sim_time(node, value=True):
+    """Set ``use_sim_time`` to ``value`` unless a params file or ``-p`` set it (the pipeline stages follow /clock)."""
+    if "use_sim_time" not in (getattr(node, "_parameter_overrides", None) or {}):
+        node.set_parameters([Parameter("use_sim_time", value=value)])
 
 
 def _value(node, name):
@@ -156,7 +230,14 @@ def _config_path(text):
 
 
 def load_node_config(node):
-    """Resolved config of a node's parameters; raises ConfigError on bad input."""
+    """Resolved config of a node's parameters; raises ConfigError on bad input.
+
+    Call it once every parameter is declared: an override of a parameter the
+    node does not declare is refused here (:func:`satqnet_ros.params.check_unknown_parameters`).
+    """
+    from .params import check_unknown_parameters
+
+    check_unknown_parameters(node)
     return load_config(_config_path(_value(node, "config_file") or ""), config_overrides(node))
 
 
@@ -198,11 +279,15 @@ class Diagnostics:
     values : callable
         ``values() -> (level, message, dict)``; level a DiagnosticStatus byte.
     period_s : float
+    stamp : callable, optional
+        ``stamp() -> builtin_interfaces/Time`` (default: the node's clock,
+        sim time where ``use_sim_time``); the controller passes its epoch's.
     """
 
-    def __init__(self, node, values, period_s=1.0):
+    def __init__(self, node, values, period_s=1.0, stamp=None):
         self._node = node
         self._values = values
+        self._stamp = stamp
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._timer = WallTimer.create(node, period_s, self.publish)
         self._name = f"satqnet: {node.get_fully_qualified_name()}"
@@ -213,7 +298,7 @@ class Diagnostics:
                               hardware_id=self._node.get_fully_qualified_name())
         st.values = [KeyValue(key=str(k), value=str(v)) for k, v in kv.items()]
         arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self._node.get_clock().now().to_msg()
+        arr.header.stamp = self._stamp() if self._stamp is not None else self._node.get_clock().now().to_msg()
         self._pub.publish(arr)
 
 
@@ -341,8 +426,11 @@ def run_node(factory, args=None, name="satqnet_node"):
     Applies the DDS environment (:func:`apply_dds_environment`: the shipped
     loopback profile unless ``SATQNET_DDS=multihost`` or a profile of the
     user's), initialises rclpy on the process arguments, builds the node,
-    spins it until shutdown or until the node's ``done`` future completes,
-    and maps a bad config to one error line and exit status 2.
+    spins it until shutdown, a SIGINT/SIGTERM (exit status 128 + signal,
+    :mod:`satqnet_ros.shutdown`) or until the node's ``done`` future
+    completes, and maps a bad config or parameter (type, range, unknown,
+    missing params file: :mod:`satqnet_ros.params`) to one error line and
+    exit status 2.
 
     Parameters
     ----------
@@ -355,35 +443,53 @@ def run_node(factory, args=None, name="satqnet_node"):
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
+    from .params import PARAMETER_EXCEPTIONS, check_params_files, logger_name, parameter_error_text
+    from .shutdown import StopSignals, exit_status
+
+    argv = list(args if args is not None else sys.argv)
+    log_name = logger_name(name, argv)  # the name the node's own logger will have
     try:
         apply_dds_environment()
     except SatqnetError as exc:
-        rclpy.logging.get_logger(name).error(str(exc))
+        rclpy.logging.get_logger(log_name).error(str(exc))
         return 2
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    rc = 0
     try:
-        node = factory()
-        executor = make_executor(node.get_parameter("executor").value, node.context)
-        executor.add_node(node)
-        done = getattr(node, "done", None)
-        # spin_once in a loop: Jazzy's EventsExecutor.spin() busy-waits without dispatching
-        while rclpy.ok(context=node.context) and not (done is not None and done.done()):
-            executor.spin_once(timeout_sec=0.1)
-        if done is not None and done.done():
-            rc = int(done.result() or 0)
+        check_params_files(argv)  # rcl's own error would be a multi-line RCLError
     except SatqnetError as exc:
-        rclpy.logging.get_logger(name).error(f"invalid parameters: {exc}")
-        rc = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        rclpy.logging.get_logger(log_name).error(f"invalid parameters: {exc}")
+        return 2
+    with StopSignals() as stop:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        node = None
+        rc = 0
+        try:
+            node = factory()
+            executor = make_executor(node.get_parameter("executor").value, node.context)
+            executor.add_node(node)
+            done = getattr(node, "done", None)
+            # spin_once in a loop: Jazzy's EventsExecutor.spin() busy-waits without dispatching
+            while (rclpy.ok(context=node.context) and stop.signum is None
+                   and not (done is not None and done.done())):
+                executor.spin_once(timeout_sec=0.1)
+            if stop.signum is not None:
+                rc = exit_status(stop.signum)
+            elif done is not None and done.done():
+                rc = int(done.result() or 0)
+        except SatqnetError as exc:
+            rclpy.logging.get_logger(log_name).error(f"invalid parameters: {exc}")
+            rc = 2
+        except PARAMETER_EXCEPTIONS as exc:
+            rclpy.logging.get_logger(log_name).error(f"invalid parameters: {parameter_error_text(exc)}")
+            rc = 2
+        except (KeyboardInterrupt, ExternalShutdownException):
+            rc = exit_status(stop.signum or 2)
+        finally:
+            if node is not None:
+                close = getattr(node, "close", None)
+                if close is not None:
+                    close()
+                node.destroy_node()
+            rclpy.try_shutdown()
     return rc

@@ -40,8 +40,8 @@ For schedulers (:mod:`satqnet_ros.scheduler_api`): ``~/query_wait``,
 """
 
 import math
+import re
 import time
-from pathlib import Path
 
 import numpy as np
 from rclpy.node import Node
@@ -51,14 +51,18 @@ from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import SetBool, Trigger
 
 from satqnet_core.errors import ConfigError
-from satqnet_core.results import RunDir, default_run_dir, write_epochs_parquet
+from satqnet_core.results import RunDir, write_epochs_parquet
 from satqnet_core.run import RunResult
 from satqnet_core.scenario import Scenario
 from satqnet_core.streaming import Forecaster, TraceCollector
 from satqnet_interfaces.msg import Forecast, Metrics, Waits
 
 from . import common, scheduler_api
-from .messages import ACCUMULATION_DTYPE, CRITERION_CODE, WAITS_DTYPE, WINDOW_DTYPE, MessageError, SimTime, from_cloud
+from .integrity import Counters, PublisherPin, integrity_block, verdict
+from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, WAITS_DTYPE, WINDOW_DTYPE, MessageError,
+                       SimTime, from_cloud)
+from .pipeline_watch import HEARTBEAT_PERIOD_S, Heartbeat, PipelineWatch, missing_subscribers, startup_line
+from .rundir import check_out_dir, claim_run_dir, twin_run_dir
 from .typed_messages import forecast_msg, waits_msg
 
 __all__ = ["ControllerNode", "main"]
@@ -74,7 +78,7 @@ class ControllerNode(Node):
         super().__init__("controller_node", **kwargs)
         common.declare_config_parameters(self)
         self.declare_parameter("mode", "lockstep", common.describe(
-            "lockstep | realtime | external; read at startup"))
+            "lockstep | realtime | external; read at startup", read_only=True))
         self.declare_parameter("real_time_factor", 1.0, common.float_range(
             1e-3, 1e6, "realtime mode: sim seconds per wall second"))
         self.declare_parameter("resend_timeout_s", 2.0, common.float_range(
@@ -82,23 +86,28 @@ class ControllerNode(Node):
         self.declare_parameter("lookahead_s", 600.0, common.float_range(
             0.0, 1e9, "sim seconds the forecast runs the engine ahead of the clock"))
         self.declare_parameter("forecast", True, common.describe(
-            "publish waits/forecast (costs one extra engine epoch per epoch); read at startup"))
+            "publish waits/forecast (costs one extra engine epoch per epoch); read at startup", read_only=True))
         self.declare_parameter("start_paused", False, common.describe(
-            "start paused at t_start (then ~/step or ~/pause false)"))
+            "start paused at t_start (then ~/step or ~/pause false); read at startup", read_only=True))
         self.declare_parameter("write_run_dir", True, common.describe(
-            "write summary.json and epochs.parquet at the horizon"))
+            "write summary.json and epochs.parquet at the horizon; read at startup", read_only=True))
         self.declare_parameter("out_dir", "", common.describe(
-            "run directory ('' = runs/<UTC timestamp>-<config hash>)"))
+            "run directory, new or empty ('' = runs/<UTC timestamp>-<config hash>-<namespace>, made unique); "
+            "read at startup", read_only=True))
         self.declare_parameter("shutdown_when_done", True, common.describe(
             "exit once the run directory is written"))
         self.declare_parameter("finish_timeout_s", 30.0, common.float_range(
             0.1, 3600.0, "wall seconds to wait for missing rows after the last epoch"))
         self.declare_parameter("wait_for_pipeline", True, common.describe(
             "publish epoch 0 only once /clock, satellites and edges have subscribers and metrics a publisher"))
+        self.declare_parameter("wait_for_subscribers", [""], common.describe(
+            "before epoch 0, wait for these subscriptions of `metrics` besides the controller's: node names, "
+            "or a number N = at least N subscriptions ([''] = none)"))
         self.declare_parameter("connectivity_node", "connectivity_node", common.describe(
-            "name of the connectivity node whose ~/reset is called on reset; read at startup"))
+            "name of the connectivity node whose ~/reset is called on reset; read at startup", read_only=True))
         self.add_on_set_parameters_callback(
             lambda params: common.refuse_config_changes(params, self._check_param))
+        self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self.mode = self.get_parameter("mode").value
         if self.mode not in MODES:
@@ -117,14 +126,17 @@ class ControllerNode(Node):
         self.done = Future()
         self.summary = None
         self.run_path = None
+        self._run_path_finished = False
+        if self.get_parameter("write_run_dir").value and self.get_parameter("out_dir").value:
+            check_out_dir(self.get_parameter("out_dir").value)
 
         if self.mode != "external":
             self._clock_pub = self.create_publisher(Clock, "/clock", common.QOS_CLOCK)
         else:
             self._clock_sub = self.create_subscription(Clock, "/clock", self._on_external_clock,
                                                        common.QOS_CLOCK_SUB)
-        self._waits_pub = self.create_publisher(Waits, "waits", common.QOS_TABLE)
-        self._forecast_pub = self.create_publisher(Forecast, "waits/forecast", common.QOS_TABLE)
+        self._waits_pub = self.create_publisher(Waits, "waits", common.QOS_RESULTS)
+        self._forecast_pub = self.create_publisher(Forecast, "waits/forecast", common.QOS_RESULTS)
         self._subs = [
             self.create_subscription(Metrics, "metrics", self._on_metrics, common.QOS_TABLE),
             self.create_subscription(PointCloud2, "metrics/windows", self._on_windows, common.QOS_TABLE),
@@ -137,28 +149,53 @@ class ControllerNode(Node):
             Trigger, f"{self.get_parameter('connectivity_node').value}/reset")
         self._timer = common.WallTimer.create(self, 0.02, self._tick)
         self._rt_timer = None
-        self._diag = common.Diagnostics(self, self._diagnostics)
+        self._diag = common.Diagnostics(self, self._diagnostics,
+                                        stamp=lambda: self.sim.stamp(min(max(self.k_pub, 0), self.n_epochs - 1)))
         self._resetting = False
+        self.watch = PipelineWatch(self, self.cfg, on_restart=self._on_stage_restart)
+        self._t_started = time.monotonic()
+        self._watch_text = ""
+        self._watch_logged = ("", 0.0)
+        self._leftover_checked = False
+        self._leftover_pending = False
+        self._refused = False
+        self._closing = None
+        self.integrity = Counters()
+        self._pins = [PublisherPin(self, topic, "connectivity_node", self.integrity)
+                      for topic in ("metrics", "metrics/windows", "metrics/accumulation")]
+        if self.mode != "external":
+            self._pins.append(PublisherPin(self, "/clock", "controller_node", self.integrity))
         self.epoch_hooks = []  # called with k whenever sim time moves to epoch k
         self.scheduler = scheduler_api.attach(self)
         self._start_run()
-        self.get_logger().info(f"{self.mode} mode, {self.n_epochs} epochs of {self.step_s:g} s"
-                               + (" (paused)" if self.paused else ""))
+        self._heartbeat = Heartbeat(self, self.cfg, lambda: self.k_pub)
+        startup_line(self, self.cfg, f"{self.mode} mode, {self.n_epochs} epochs of {self.step_s:g} s"
+                     + (" (paused)" if self.paused else ""))
 
     # ------------------------------------------------------------------ state
 
     def _check_param(self, p):
         if p.name in ("mode", "forecast", "connectivity_node"):
             return f"{p.name} is read at startup only"
+        if p.name in ("wait_for_pipeline", "wait_for_subscribers") and self.k_pub >= 0:
+            return f"{p.name} applies before epoch 0 only (the run is at epoch {self.k_pub}; ~/reset to start again)"
         return None
+
+    def _after_set_parameters(self, params):
+        # a new real_time_factor paces from the current epoch on (not from t_start)
+        if any(p.name == "real_time_factor" for p in params) and self._rt_started and not self.paused:
+            self._start_realtime()
 
     def _start_run(self):
         self.k_pub = -1
+        self._answered = -1  # the last published epoch whose metrics came back after it went out
         self._t_pub = 0.0
         self.collector.reset()
         if self.forecaster is not None:
             self.forecaster.reset()
         self.resends = 0
+        self.redrives = 0
+        self._redrive_until = -1
         self.clock_skips = 0
         self.rejected = 0
         self.current_k = -1
@@ -170,10 +207,18 @@ class ControllerNode(Node):
         self._run_dir = None
 
     def _ensure_run_dir(self):
-        """Open the run directory (marked INCOMPLETE) when the run's first epoch starts."""
+        """Open the run directory (marked INCOMPLETE) when the run's first epoch starts.
+
+        A run claims a directory of its own (:func:`satqnet_ros.rundir.claim_run_dir`);
+        a run restarted by ``~/reset`` before the horizon reuses its unfinished one.
+        """
         if self._run_dir is None and self.get_parameter("write_run_dir").value:
-            out = self.get_parameter("out_dir").value
-            self.run_path = Path(out) if out else default_run_dir(self.cfg)
+            if self.run_path is None or self._run_path_finished:
+                out = self.get_parameter("out_dir").value
+                first = self.run_path is None
+                self.run_path = (claim_run_dir(out, reuse_empty=first) if out
+                                 else claim_run_dir(twin_run_dir(self.cfg, self.get_namespace())))
+                self._run_path_finished = False
             self._run_dir = RunDir(self.run_path, self.cfg)
 
     @property
@@ -208,6 +253,8 @@ class ControllerNode(Node):
         """Sim time is now epoch k: forecast from it."""
         self.current_k = k
         self._ensure_run_dir()
+        if k <= self._redrive_until:
+            return  # a re-driven epoch had its hooks and its forecast the first time
         for hook in self.epoch_hooks:
             hook(k)
         if self.forecaster is None:
@@ -234,10 +281,89 @@ class ControllerNode(Node):
     def _pipeline_ready(self):
         if not self.get_parameter("wait_for_pipeline").value:
             return True
-        return (self.count_subscribers("/clock") > 0 and self.count_subscribers("satellites") > 0
-                and self.count_subscribers("edges") > 0 and self.count_publishers("metrics") > 0)
+        problems = self.watch.problems(-1, self._stale_s())
+        if problems:
+            self._report(problems, self._t_started)
+            return False
+        if not (self.count_subscribers("/clock") > 0 and self.count_subscribers("satellites") > 0
+                and self.count_subscribers("edges") > 0 and self.count_publishers("metrics") > 0):
+            return False
+        waiting = missing_subscribers(self, "metrics", self.get_parameter("wait_for_subscribers").value)
+        if waiting:
+            self._report(waiting, self._t_started)
+            return False
+        if not self._leftover_checked:
+            return self._check_leftover()
+        self._watch_text = ""
+        return True
+
+    # --------------------------------------------------------- pipeline watch
+
+    def _stale_s(self):
+        return max(self.get_parameter("resend_timeout_s").value, 4 * HEARTBEAT_PERIOD_S)
+
+    def _report(self, problems, since):
+        """Name the stages in the way (diagnostics at once, the log after resend_timeout_s, on change or every 10 s)."""
+        text = "; ".join(problems)
+        self._watch_text = text
+        now = time.monotonic()
+        if now - since < self.get_parameter("resend_timeout_s").value:
+            return
+        key = re.sub(r"[0-9.]+ s\b", "", text)  # a new line when the stages' state changes, not their seconds
+        last, t_last = self._watch_logged
+        if key != last or now - t_last > 10.0:
+            # rclpy wants one severity per call site
+            if "refused" in text:
+                self.get_logger().error(f"waiting for the pipeline: {text}")
+            else:
+                self.get_logger().warn(f"waiting for the pipeline: {text}")
+            self._watch_logged = (key, now)
+
+    def _check_leftover(self):
+        """A connectivity node that holds epochs of an earlier run is reset before epoch 0."""
+        conn = self.watch.stages["connectivity_node"]
+        if conn.epoch < 0:
+            self._leftover_checked = True
+            return True
+        if not self._leftover_pending and self._reset_client.service_is_ready():
+            self.get_logger().info(f"connectivity_node holds epochs 0..{conn.epoch} of an earlier run: "
+                                   "resetting it for a new run")
+            self._leftover_pending = True
+            self._reset_client.call_async(Trigger.Request()).add_done_callback(self._after_leftover_reset)
+        return False
+
+    def _after_leftover_reset(self, future):
+        self._leftover_pending = False
+        result = future.result()
+        if result is not None and result.success:
+            self._leftover_checked = True
+
+    def _on_stage_restart(self, stage):
+        """A stage came back mid-run: re-drive a fresh connectivity node, resend the clock to the others."""
+        if self.mode != "lockstep" or self.k_pub < 0 or self.finished or self._resetting:
+            return
+        if stage.name == "connectivity_node" and stage.epoch < self.k_pub:
+            e = stage.epoch + 1
+            self.get_logger().warn(f"connectivity_node restarted with epochs up to {stage.epoch}: re-driving "
+                                   f"epochs {e}..{self.k_pub} (the results already in are kept)")
+            self.redrives += 1
+            self._redrive_until = max(self._redrive_until, self.k_pub)
+            if self.paused or self._refused:
+                self.k_pub = self._answered = e - 1
+            else:
+                self._publish_epoch(e)
+        elif self._answered != self.k_pub and not self.paused:
+            self._clock_pub.publish(self.sim.clock(self.k_pub))
+            self._t_pub = time.monotonic()
 
     def _tick(self):
+        for pin in self._pins:
+            pin.check()
+        if self.mode == "lockstep" and self.k_pub >= 0 and not self.finished:
+            reason = self._integrity()[1]
+            if reason:
+                self._fail(reason)
+                return
         if self.mode == "external" or self._resetting or self.finished:
             self._check_finish()
             return
@@ -246,12 +372,20 @@ class ControllerNode(Node):
             if not self.paused and self._pipeline_ready():
                 self._publish_epoch(0)
             return
-        waiting = not self.got_metrics[self.k_pub]
+        if self._refused:
+            if not self.watch.mismatched():
+                self._refused = False
+                self._watch_text = ""
+                self._advance()
+            return
+        waiting = self._answered != self.k_pub  # (a re-driven epoch's metrics are known, yet awaited)
         lockstep_like = self.mode == "lockstep" or not self._rt_started or self.k_pub == self.n_epochs - 1
         if waiting and lockstep_like and now - self._t_pub > self.get_parameter("resend_timeout_s").value:
             self.resends += 1
-            self.get_logger().warn(f"no metrics for epoch {self.k_pub} in "
-                                   f"{now - self._t_pub:.1f} s: sending /clock again")
+            problems = self.watch.problems(self.k_pub, self._stale_s())
+            self._watch_text = "; ".join(problems)
+            self.get_logger().warn(f"no metrics for epoch {self.k_pub} in {now - self._t_pub:.1f} s: "
+                                   f"{self._watch_text or 'every stage is up'}; sending /clock again")
             self._clock_pub.publish(self.sim.clock(self.k_pub))
             self._t_pub = now
         self._check_finish()
@@ -278,6 +412,10 @@ class ControllerNode(Node):
         """Metrics of the published epoch are in: move on as the mode says."""
         if self.paused or self._resetting or self.k_pub >= self.n_epochs - 1:
             return
+        if self.watch.mismatched():
+            self._refused = True
+            self._report(self.watch.mismatched(), 0.0)
+            return
         if self.mode == "lockstep":
             self._publish_epoch(self.k_pub + 1)
         elif self.mode == "realtime" and not self._rt_started:
@@ -297,12 +435,19 @@ class ControllerNode(Node):
         k = int(msg.k)
         if k >= self.n_epochs or self._resetting:
             return
+        if self.mode == "lockstep" and k > self.k_pub:
+            self.rejected += 1
+            self.get_logger().error(f"metrics of epoch {k} rejected: its clock has not gone out (epoch {self.k_pub})",
+                                    throttle_duration_sec=5.0)
+            return
         if self.collector.add_metrics(k, msg.lcc_frac, msg.city_frac, msg.mean_rate_hz, msg.total_rate_hz,
                                       msg.n_edges, msg.held):
+            self._watch_text = ""
             self._t_last_metrics = time.monotonic()
             if self._t_first_metrics is None:
                 self._t_first_metrics = self._t_last_metrics
         if k == self.k_pub:
+            self._answered = k
             self._advance()
         self._check_finish()
 
@@ -365,18 +510,28 @@ class ControllerNode(Node):
                 if not self.done.done():
                     self.done.set_result(1)
             return
+        if (self.mode == "lockstep" and not self.watch.beats_after(self._t_last_metrics)
+                and time.monotonic() - self._t_last_metrics < self._stale_s()):
+            return  # the stages' counters up to the last epoch are on their way
+        block, reason = self._integrity()
+        if reason:
+            self._fail(reason)
+            return
         self.finished = True
         self._ensure_run_dir()
         wall_s = time.perf_counter() - self._wall0
         steady_s = self._t_last_metrics - self._t_first_metrics
         result = RunResult.from_trace(self.scenario, self.collector.trace(station_use=self._station_use()))
         summary = result.summary
+        summary["integrity"] = block
         summary["timing"] = {"front_end": f"twin/{self.mode}", "wall_s": round(wall_s, 4),
                              "epochs_per_s": round(self.n_epochs / max(wall_s, 1e-9), 4),
                              "steady_epochs_per_s": round((self.n_epochs - 1) / max(steady_s, 1e-9), 4),
-                             "clock_resends": int(self.resends), "dropped_epochs": int(self.held.sum()),
+                             "clock_resends": int(self.resends), "redrives": int(self.redrives),
+                             "dropped_epochs": int(self.held.sum()),
                              "clock_skips": int(self.clock_skips)}
         self.summary = summary
+        self._run_path_finished = True
         if self._run_dir is not None:
             write_epochs_parquet(result.trace, self._run_dir.path / "epochs.parquet")
             self._run_dir.write_summary(summary)
@@ -386,6 +541,23 @@ class ControllerNode(Node):
             self.get_logger().info("run complete")
         if self.get_parameter("shutdown_when_done").value and not self.done.done():
             self.done.set_result(0)
+
+    def _integrity(self):
+        """The ``integrity`` block so far and the reason it fails this run (None = it does not)."""
+        own = {"held": int(self.held.sum()), "rejected": int(self.rejected), "duplicates": 0,
+               "forged": self.integrity.forged}
+        block = integrity_block(own, {name: st.counters for name, st in self.watch.stages.items()})
+        foreign = self.integrity.foreign + [f for st in self.watch.stages.values() for f in st.foreign]
+        return block, verdict(block, self.mode, foreign)
+
+    def _fail(self, reason):
+        """End the run now with status 1 and one line; the run directory stays INCOMPLETE with the reason."""
+        self.finished = True
+        self.get_logger().error(reason)
+        if self._run_dir is not None:
+            self._run_dir.mark_interrupted(reason)
+        if not self.done.done():
+            self.done.set_result(1)
 
     # --------------------------------------------------------------- services
 
@@ -455,15 +627,21 @@ class ControllerNode(Node):
                                     f"{getattr(result, 'message', 'no response')}")
             return
         self._start_run()
+        self._leftover_checked = True  # the connectivity node has just been cleared
         self._resetting = False
         self.get_logger().info("reset: back to t_start")
 
     # ---------------------------------------------------------------- misc
 
     def _diagnostics(self):
-        level = common.WARN if (self.rejected or self.held.any()) else common.OK
-        state = "paused" if self.paused else ("done" if self.finished else "running")
-        return level, f"{state}: epoch {self.k_pub}/{self.n_epochs}", {
+        level = common.WARN if (self.rejected or self.held.any() or self._watch_text) else common.OK
+        if "refused" in self._watch_text or "missing" in self._watch_text:
+            level = common.ERROR
+        state = self._closing or ("paused" if self.paused else ("done" if self.finished else "running"))
+        message = f"{state}: epoch {self.k_pub}/{self.n_epochs}"
+        if self._watch_text and not self._closing:
+            message += f": {self._watch_text}"
+        return level, message, {
             "mode": self.mode, "epoch": self.k_pub, "metrics_received": self.n_metrics,
             "clock_resends": self.resends, "dropped_epochs": int(self.held.sum()),
             "clock_skips": self.clock_skips, "rejected": self.rejected,
@@ -473,6 +651,11 @@ class ControllerNode(Node):
         """Mark an unfinished run directory as interrupted (node shutdown)."""
         if self._run_dir is not None and not self.finished:
             self._run_dir.mark_interrupted("controller stopped before the horizon")
+        self._closing = "done" if self.finished else "interrupted"
+        try:
+            self._diag.publish()  # the last status says how the run ended
+        except Exception:  # noqa: BLE001 - the context may be shut down already (Ctrl-C)
+            pass
 
 
 def main(args=None):
