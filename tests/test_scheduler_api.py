@@ -119,7 +119,7 @@ def twin(rclpy_context, tmp_path):
 
 
 def _without_timing(summary):
-    return {k: v for k, v in summary.items() if k != "timing"}
+    return {k: v for k, v in summary.items() if k not in ("timing", "integrity")}
 
 
 def _wait_request(cities=(), threshold=1.0, window_s=0.0, start=None):

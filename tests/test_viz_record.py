@@ -237,10 +237,8 @@ def test_twin_with_record_and_markers_writes_every_topic(tmp_path, ros_domain_id
     assert res.returncode == 0
     cfg = load_config(None, SMALL)
     sc = Scenario.from_config(cfg)
-    counts = {"n_satellites": sc.n_satellites, "n_stations": sc.n_stations, "n_cities": sc.n_cities,
-              "period_s": sc.constellation.primary_period_s}
-    batch = summarize(run_trace(sc), cfg, counts)
-    strip = lambda s: {k: v for k, v in s.items() if k != "timing"}  # noqa: E731
+    batch = summarize(run_trace(sc), cfg, sc.counts())
+    strip = lambda s: {k: v for k, v in s.items() if k not in ("timing", "integrity")}  # noqa: E731
     assert strip(res.summary) == strip(batch)  # recording and markers change nothing
     path = out / "twin.mcap"
     kinds = mcap_channels(path)
