@@ -30,6 +30,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from rosutil import spin_until  # noqa: E402
+from satqnet_interfaces.msg import CityComponents, Metrics  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 from satqnet_core.config import load_config  # noqa: E402
@@ -39,13 +40,14 @@ from satqnet_ros.connectivity_node import ConnectivityNode  # noqa: E402
 from satqnet_ros.foxglove_server import (LIVE_METRICS, FoxgloveServer, check_bind, layout_json,  # noqa: E402
                                          parse_bind)
 from satqnet_ros.link_service_node import LinkServiceNode  # noqa: E402
+from satqnet_ros.live import metrics_rows  # noqa: E402
 from satqnet_ros.orbit_node import OrbitNode  # noqa: E402
 
 SMALL = ["time.horizon_s=120", "constellation.planes=12", "constellation.sats_per_plane=10",
          "analysis.windows_s=[1, 10, 60]"]
 DEADLINE_S = 60.0
 N_EPOCHS = 8
-WANT = ["/satqnet/metrics", "/satqnet/ground_stations", LIVE_METRICS]
+WANT = ["/satqnet/metrics", "/satqnet/ground_stations", "/satqnet/cities/components", LIVE_METRICS]
 
 
 class FoxgloveClient(threading.Thread):
@@ -110,7 +112,7 @@ def test_client_sees_the_channels_and_decodes_the_messages(rclpy_context):
     for n in nodes + srv.nodes:
         ex.add_node(n)
     heard = []
-    probe.create_subscription(PointCloud2, "/satqnet/metrics", heard.append, common.QOS_TABLE)
+    probe.create_subscription(Metrics, "/satqnet/metrics", heard.append, common.QOS_TABLE)
     clock = probe.create_publisher(Clock, "/clock", common.QOS_CLOCK)
     client = FoxgloveClient(srv.url)
     try:
@@ -127,6 +129,7 @@ def test_client_sees_the_channels_and_decodes_the_messages(rclpy_context):
             clock.publish(sim.clock(k))
             assert spin_until(ex, lambda: len(heard) == k + 1, DEADLINE_S)
         assert spin_until(ex, lambda: len(client.messages["/satqnet/metrics"]) >= N_EPOCHS
+                          and len(client.messages["/satqnet/cities/components"]) >= N_EPOCHS
                           and len(client.messages[LIVE_METRICS]) >= N_EPOCHS, DEADLINE_S), client.error
     finally:
         client.stop.set()
@@ -136,17 +139,39 @@ def test_client_sees_the_channels_and_decodes_the_messages(rclpy_context):
         for n in nodes + srv.nodes:
             n.destroy_node()
     assert client.error is None, client.error
-    ch = client.channels["/satqnet/metrics"]
-    assert (ch["encoding"], ch["schemaName"], ch["schemaEncoding"]) == ("cdr", "sensor_msgs/msg/PointCloud2", "ros2msg")
-    assert ch["schema"].startswith("# This message holds a collection of N-dimensional points")
+    from mcap_ros2._dynamic import generate_dynamic
+
+    typed = {"/satqnet/metrics": "satqnet_interfaces/msg/Metrics",
+             "/satqnet/cities/components": "satqnet_interfaces/msg/CityComponents"}
+    for topic, type_name in typed.items():
+        ch = client.channels[topic]
+        assert (ch["encoding"], ch["schemaName"], ch["schemaEncoding"]) == ("cdr", type_name, "ros2msg")
+        # the ros2msg text carries every type it uses (resolved through the ament index)
+        assert "\nMSG: std_msgs/Header\n" in ch["schema"] and "\nMSG: builtin_interfaces/Time\n" in ch["schema"]
+    assert client.channels["/satqnet/ground_stations"]["schemaName"] == "sensor_msgs/msg/PointCloud2"
     assert {"/clock", "/satqnet/satellites", "/satqnet/edges", "/satqnet/ground_stations"} <= set(client.channels)
-    # CDR payloads decode to exactly what the twin published
-    got = [deserialize_message(b, PointCloud2) for b in client.messages["/satqnet/metrics"][:N_EPOCHS]]
-    assert [bytes(m.data) for m in got] == [bytes(m.data) for m in heard]
-    rows = np.concatenate([messages.from_cloud(m) for m in heard])
+    # CDR payloads are exactly what the twin published, and a client decodes them from the advertised schema alone
+    got = [deserialize_message(b, Metrics) for b in client.messages["/satqnet/metrics"][:N_EPOCHS]]
+    assert got == heard
+    ch = client.channels["/satqnet/metrics"]
+    decode = generate_dynamic(ch["schemaName"], ch["schema"])[ch["schemaName"]]
+    for raw, ref in zip(client.messages["/satqnet/metrics"][:N_EPOCHS], heard):
+        dyn = decode(raw)
+        assert (dyn.k, dyn.city_frac, dyn.lcc_frac, dyn.n_edges, dyn.held) == (
+            ref.k, ref.city_frac, ref.lcc_frac, ref.n_edges, ref.held)
+        assert (dyn.header.stamp.sec, dyn.header.stamp.nanosec, dyn.header.frame_id) == (
+            ref.header.stamp.sec, ref.header.stamp.nanosec, ref.header.frame_id)
+        assert list(dyn.up) == list(ref.up) and list(dyn.up_threshold) == list(ref.up_threshold)
+    ch = client.channels["/satqnet/cities/components"]
+    decode = generate_dynamic(ch["schemaName"], ch["schema"])[ch["schemaName"]]
+    for raw in client.messages["/satqnet/cities/components"][:N_EPOCHS]:
+        ref = deserialize_message(raw, CityComponents)
+        assert list(decode(raw).labels) == list(ref.labels) and len(ref.labels) > 0
+    rows = np.concatenate([metrics_rows(m) for m in heard])
     live = [json.loads(b) for b in client.messages[LIVE_METRICS][:N_EPOCHS]]
     assert [r["k"] for r in live] == rows["k"].tolist()
     assert [r["city_frac"] for r in live] == rows["city_frac"].tolist()
+    assert [r["n_edges"] for r in live] == rows["n_edges"].tolist()
     stations = deserialize_message(client.messages["/satqnet/ground_stations"][0], PointCloud2)
     assert stations.width == len(messages.from_cloud(stations, messages.STATION_DTYPE)) > 0
 

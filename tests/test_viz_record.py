@@ -30,23 +30,47 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from rosutil import spin_until  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
+from satqnet_interfaces.msg import Cities, CityComponents, Metrics  # noqa: E402
 
 from satqnet_core.config import load_config  # noqa: E402
+from satqnet_core.scenario import Scenario  # noqa: E402
 from satqnet_ros import common, messages  # noqa: E402
 from satqnet_ros.connectivity_node import ConnectivityNode  # noqa: E402
 from satqnet_ros.link_service_node import LinkServiceNode  # noqa: E402
+from satqnet_ros.live import metrics_rows  # noqa: E402
 from satqnet_ros.msgdefs import message_class  # noqa: E402
 from satqnet_ros.orbit_node import OrbitNode  # noqa: E402
 from satqnet_ros.record import McapSource, RecordError, mcap_channels, start_recording  # noqa: E402
 from satqnet_ros.twin import child_env  # noqa: E402
+from satqnet_ros.typed_messages import cities_msg  # noqa: E402
 
 SMALL = ["time.horizon_s=120", "constellation.planes=12", "constellation.sats_per_plane=10",
          "analysis.windows_s=[1, 10, 60]"]
 DEADLINE_S = 60.0
 N_EPOCHS = 12
 TOPICS = ["/clock", "/satqnet/satellites", "/satqnet/ground_stations", "/satqnet/edges", "/satqnet/metrics",
-          "/satqnet/metrics/windows", "/satqnet/metrics/accumulation"]
+          "/satqnet/metrics/windows", "/satqnet/metrics/accumulation", "/satqnet/cities",
+          "/satqnet/cities/components"]
+TYPED = {"/satqnet/metrics": Metrics, "/satqnet/cities": Cities, "/satqnet/cities/components": CityComponents}
+
+
+def _same(dyn, ref, where="msg"):
+    """Field by field: an mcap_ros2 decoded message equals an rclpy one (nested messages and arrays too)."""
+    if not hasattr(ref, "get_fields_and_field_types"):
+        if isinstance(ref, (list, tuple)) or hasattr(ref, "tolist") and not isinstance(ref, (int, float, bool)):
+            ref_l = list(ref)
+            dyn_l = list(dyn)
+            assert len(dyn_l) == len(ref_l), where
+            for i, (d, r) in enumerate(zip(dyn_l, ref_l)):
+                _same(d, r, f"{where}[{i}]")
+            return
+        if isinstance(ref, bytes):
+            assert bytes(dyn) == ref, where
+            return
+        assert dyn == ref or (ref != ref and dyn != dyn), (where, dyn, ref)  # NaN == NaN
+        return
+    for name in ref.get_fields_and_field_types():
+        _same(getattr(dyn, name), getattr(ref, name), f"{where}.{name}")
 
 
 def _params():
@@ -80,6 +104,10 @@ def recording(tmp_path_factory):
     ex.add_node(rec.tap)
     heard = {t: [] for t in TOPICS}
     clock = probe.create_publisher(Clock, "/clock", common.QOS_CLOCK)
+    sim = messages.SimTime.from_config(load_config(None, SMALL))
+    # the controller's latched city table (no controller here: the probe publishes the same message)
+    cities = probe.create_publisher(Cities, "/satqnet/cities", common.QOS_LATCHED)
+    cities.publish(cities_msg(Scenario.from_config(load_config(None, SMALL)), sim.stamp(0)))
     try:
         assert spin_until(ex, lambda: not rec.tap.missing(), DEADLINE_S), rec.tap.missing()
         from satqnet_ros.tap import TopicTap
@@ -92,11 +120,12 @@ def recording(tmp_path_factory):
         assert spin_until(ex, lambda: all(probe.count_subscribers(t) >= 2 + (t in ("/clock", "/satqnet/satellites",
                                                                                  "/satqnet/edges"))
                                           for t in TOPICS), DEADLINE_S)
-        assert spin_until(ex, lambda: len(heard["/satqnet/ground_stations"]) == 1, DEADLINE_S)
-        sim = messages.SimTime.from_config(load_config(None, SMALL))
+        assert spin_until(ex, lambda: len(heard["/satqnet/ground_stations"]) == 1
+                          and len(heard["/satqnet/cities"]) == 1, DEADLINE_S)
         for k in range(N_EPOCHS):
             clock.publish(sim.clock(k))
             assert spin_until(ex, lambda: len(heard["/satqnet/metrics"]) == k + 1
+                              and len(heard["/satqnet/cities/components"]) == k + 1
                               and len(heard["/clock"]) == k + 1, DEADLINE_S)
         # the recorder's tap saw everything the probe saw
         assert spin_until(ex, lambda: all(rec.tap.counts[t] == len(heard[t]) for t in TOPICS), DEADLINE_S)
@@ -130,21 +159,24 @@ def test_mcap_round_trip_equals_what_was_published(recording):
     for t in TOPICS:
         assert got[t] == heard[t], t  # byte for byte, in order
     assert len(got["/clock"]) == N_EPOCHS and len(got["/satqnet/ground_stations"]) == 1
-    # decoded by mcap_ros2 from the ros2msg schema = deserialized by rclpy
+    assert len(got["/satqnet/cities"]) == 1 and len(got["/satqnet/cities/components"]) == N_EPOCHS
+    # decoded by mcap_ros2 from the ros2msg schema = deserialized by rclpy, every field (typed topics included)
     for t in TOPICS:
         for (type_name, dyn), raw in zip(decoded[t], heard[t]):
-            ref = deserialize_message(raw, message_class(type_name))
-            if type_name == "rosgraph_msgs/msg/Clock":
-                assert (dyn.clock.sec, dyn.clock.nanosec) == (ref.clock.sec, ref.clock.nanosec)
-                continue
-            assert (dyn.header.stamp.sec, dyn.header.stamp.nanosec, dyn.header.frame_id) == \
-                (ref.header.stamp.sec, ref.header.stamp.nanosec, ref.header.frame_id)
-            assert (dyn.width, dyn.point_step) == (ref.width, ref.point_step)
-            assert [(f.name, f.offset, f.datatype) for f in dyn.fields] == \
-                [(f.name, f.offset, f.datatype) for f in ref.fields]
-            assert bytes(dyn.data) == bytes(ref.data)
-    assert mcap_channels(recording["path"])["/satqnet/ground_stations"][1] == "transient_local"
-    assert mcap_channels(recording["path"])["/satqnet/edges"] == ("sensor_msgs/msg/PointCloud2", "volatile")
+            _same(dyn, deserialize_message(raw, message_class(type_name)), t)
+    for t, cls in TYPED.items():
+        assert {name for name, _ in decoded[t]} == {f"satqnet_interfaces/msg/{cls.__name__}"}
+    metrics = [deserialize_message(raw, Metrics) for raw in heard["/satqnet/metrics"]]
+    assert [m.k for m in metrics] == list(range(N_EPOCHS))
+    assert [dyn.k for _, dyn in decoded["/satqnet/cities/components"]] == list(range(N_EPOCHS))
+    assert [c.name for c in decoded["/satqnet/cities"][0][1].cities][:2] == \
+        [c.name for c in deserialize_message(heard["/satqnet/cities"][0], Cities).cities][:2]
+    kinds = mcap_channels(recording["path"])
+    assert kinds["/satqnet/ground_stations"][1] == "transient_local"
+    assert kinds["/satqnet/cities"] == ("satqnet_interfaces/msg/Cities", "transient_local")
+    assert kinds["/satqnet/metrics"] == ("satqnet_interfaces/msg/Metrics", "volatile")
+    assert kinds["/satqnet/cities/components"] == ("satqnet_interfaces/msg/CityComponents", "volatile")
+    assert kinds["/satqnet/edges"] == ("sensor_msgs/msg/PointCloud2", "volatile")
 
 
 def test_truncated_mcap_gives_its_prefix_and_says_where(recording, tmp_path):
@@ -181,7 +213,7 @@ def test_replay_drives_a_connectivity_node_to_the_recorded_metrics(recording, rc
     ex.add_node(conn)
     ex.add_node(probe)
     got = []
-    probe.create_subscription(PointCloud2, "/satqnet/metrics", got.append, common.QOS_TABLE)
+    probe.create_subscription(Metrics, "/satqnet/metrics", got.append, common.QOS_TABLE)
     env = child_env()
     proc = subprocess.Popen([sys.executable, "-m", "satqnet_ros.cli_replay", "replay", str(recording["path"]),
                              "--topics", "/satqnet/edges", "--wait-subscribers", "--delay", "60",
@@ -200,11 +232,46 @@ def test_replay_drives_a_connectivity_node_to_the_recorded_metrics(recording, rc
         ex.shutdown()
         conn.destroy_node()
         probe.destroy_node()
-    want = [bytes(m.data) for m in McapSource(recording["path"]) if m.topic == "/satqnet/metrics"]
-    recorded = [deserialize_message(w, PointCloud2) for w in want]
-    assert [bytes(m.data) for m in got[:N_EPOCHS]] == [bytes(m.data) for m in recorded]
-    rows = np.concatenate([messages.from_cloud(m) for m in got[:N_EPOCHS]])
+    recorded = [deserialize_message(m.data, Metrics) for m in McapSource(recording["path"])
+                if m.topic == "/satqnet/metrics"]
+    assert got[:N_EPOCHS] == recorded  # every field, the header stamps included
+    rows = np.concatenate([metrics_rows(m) for m in got[:N_EPOCHS]])
     assert rows["held"].sum() == 0 and rows["k"].tolist() == list(range(N_EPOCHS))
+
+
+def test_replay_republishes_the_typed_topics_with_their_types(recording, rclpy_context):
+    probe = rclpy.create_node("probe3", context=rclpy_context)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(probe)
+    got = {t: [] for t in TYPED}
+    for t, cls in TYPED.items():
+        probe.create_subscription(cls, t, got[t].append, common.QOS_LATCHED if t == "/satqnet/cities"
+                                  else common.QOS_TABLE)
+    types = {}
+    proc = subprocess.Popen([sys.executable, "-m", "satqnet_ros.cli_replay", "replay", str(recording["path"]),
+                             "--topics", *TYPED, "--wait-subscribers", "--delay", "60", "--rate", "0.5"],
+                            env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        def done():
+            for name, ts in probe.get_topic_names_and_types():
+                if name in TYPED:
+                    types[name] = ts
+            return all(len(got[t]) >= (1 if t == "/satqnet/cities" else N_EPOCHS) for t in TYPED)
+
+        assert spin_until(ex, done, DEADLINE_S * 2), ({t: len(v) for t, v in got.items()}, proc.poll())
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0, err
+        assert f"replayed {2 * N_EPOCHS + 1} messages on 3 topics" in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        ex.shutdown()
+        probe.destroy_node()
+    assert types == {t: [f"satqnet_interfaces/msg/{cls.__name__}"] for t, cls in TYPED.items()}
+    for t, cls in TYPED.items():
+        recorded = [deserialize_message(m.data, cls) for m in McapSource(recording["path"]) if m.topic == t]
+        assert got[t] == recorded, t
 
 
 def test_record_without_the_topic_is_one_line_exit_2(ros_domain_id, tmp_path):
@@ -247,10 +314,27 @@ def test_twin_with_record_and_markers_writes_every_topic(tmp_path, ros_domain_id
     assert {"/clock", "/satqnet/satellites", "/satqnet/edges", "/satqnet/metrics", "/satqnet/waits",
             "/satqnet/waits/forecast", "/satqnet/ground_stations", "/satqnet/markers", "/diagnostics"} <= set(kinds)
     assert kinds["/satqnet/markers"][0] == "visualization_msgs/msg/MarkerArray"
+    for topic, type_name in (("/satqnet/metrics", "Metrics"), ("/satqnet/waits", "Waits"),
+                             ("/satqnet/waits/forecast", "Forecast"), ("/satqnet/cities", "Cities"),
+                             ("/satqnet/cities/components", "CityComponents")):
+        assert kinds[topic][0] == f"satqnet_interfaces/msg/{type_name}", topic
+    assert kinds["/satqnet/cities"][1] == "transient_local"
     n = {}
     ks = set()
     for m in McapSource(path):
         n[m.topic] = n.get(m.topic, 0) + 1
         if m.topic == "/satqnet/metrics":
-            ks.add(int(messages.from_cloud(deserialize_message(m.data, PointCloud2))["k"][0]))
-    assert ks == set(range(sc.n_epochs)) and n["/satqnet/ground_stations"] == 1
+            ks.add(deserialize_message(m.data, Metrics).k)
+    assert ks == set(range(sc.n_epochs)) and n["/satqnet/ground_stations"] == 1 and n["/satqnet/cities"] == 1
+    assert n["/satqnet/cities/components"] == sc.n_epochs
+    # the controller's typed topics decode with mcap_ros2 to what rclpy reads from the same bytes
+    typed = ["/satqnet/waits", "/satqnet/waits/forecast", "/satqnet/cities"]
+    seen = set()
+    with open(path, "rb") as f:
+        for schema, channel, message, dyn in make_reader(f, decoder_factories=[DecoderFactory()]) \
+                .iter_decoded_messages(topics=typed):
+            if channel.topic in seen and channel.topic != "/satqnet/waits/forecast":
+                continue
+            seen.add(channel.topic)
+            _same(dyn, deserialize_message(message.data, message_class(schema.name)), channel.topic)
+    assert seen == set(typed)

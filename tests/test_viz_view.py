@@ -29,12 +29,15 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from rosutil import spin_until  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
+from satqnet_interfaces.msg import Metrics  # noqa: E402
+from satqnet_interfaces.srv import GetPath  # noqa: E402
 
 from satqnet_core.config import load_config  # noqa: E402
 from satqnet_core.scenario import Scenario  # noqa: E402
 from satqnet_ros import common, messages  # noqa: E402
 from satqnet_ros.connectivity_node import ConnectivityNode  # noqa: E402
+from satqnet_ros.controller_node import ControllerNode  # noqa: E402
+from satqnet_ros.live import metrics_rows  # noqa: E402
 from satqnet_ros.link_service_node import LinkServiceNode  # noqa: E402
 from satqnet_ros.orbit_node import OrbitNode  # noqa: E402
 from satqnet_ros.record import start_recording  # noqa: E402
@@ -76,7 +79,7 @@ def live(rclpy_context, tmp_path):
     tap, stop = live_source(store, ctx)
     srv = ViewServer(store, "127.0.0.1", 0)
     heard = []
-    probe.create_subscription(PointCloud2, "/satqnet/metrics", heard.append, common.QOS_TABLE)
+    probe.create_subscription(Metrics, "/satqnet/metrics", heard.append, common.QOS_TABLE)
     clock = probe.create_publisher(Clock, "/clock", common.QOS_CLOCK)
     sim = messages.SimTime.from_config(load_config(None, SMALL))
     try:
@@ -90,7 +93,7 @@ def live(rclpy_context, tmp_path):
             assert spin_until(ex, lambda: len(heard) == k + 1, DEADLINE_S)
         assert spin_until(ex, lambda: len(store.metrics) == N_EPOCHS and store.frame_key is not None
                           and rec.tap.counts["/satqnet/metrics"] == N_EPOCHS, DEADLINE_S)
-        rows = np.concatenate([messages.from_cloud(m) for m in heard])
+        rows = np.concatenate([metrics_rows(m) for m in heard])
         yield {"srv": srv, "store": store, "rows": rows, "sc": sc, "mcap": tmp_path / "view.mcap", "close": rec.close}
     finally:
         stop.set()
@@ -116,8 +119,10 @@ def test_api_serves_the_twin_metrics_frame_and_paths(live):
     names = list(sc.cities.name)
     p = _get(srv.url + "api/path?a=" + urllib.parse.quote(names[0]) + "&b=" + urllib.parse.quote(names[1]))
     assert p["connected"] == (len(p["stations"]) > 0) and len(p["satellites"]) == max(0, len(p["stations"]) - 1)
+    assert p["source"] == "view"  # no controller in this pipeline: the view's own fewest-hop path
     if p["connected"]:
         assert p["stations"][0] == int(sc.city_station[0]) and p["stations"][-1] == int(sc.city_station[1])
+        assert p["bottleneck_hz"] == min(p["rates_hz"]) > 0
     with pytest.raises(urllib.error.HTTPError) as err:
         _get(srv.url + "api/path?a=Atlantis&b=" + urllib.parse.quote(names[1]))
     assert err.value.code == 400
@@ -125,6 +130,74 @@ def test_api_serves_the_twin_metrics_frame_and_paths(live):
     assert len(land["rows"]) == 90 and 0.2 < "".join(land["rows"]).count("1") / (90 * 180) < 0.45
     page = urllib.request.urlopen(srv.url, timeout=30).read().decode()
     assert "<script>" in page and "http://" not in page and "https://" not in page  # nothing fetched elsewhere
+
+
+def test_city_pair_query_asks_the_controller_where_it_runs(rclpy_context, tmp_path):
+    """With the controller running, /api/path is its get_path answer (widest path) at the frame's epoch."""
+    ctx = rclpy_context
+    cfg = load_config(None, SMALL)
+    sc = Scenario.from_config(cfg)
+    nodes = [OrbitNode(context=ctx, parameter_overrides=_params()),
+             LinkServiceNode(context=ctx, parameter_overrides=_params()),
+             ConnectivityNode(context=ctx, parameter_overrides=_params()),
+             ControllerNode(context=ctx, parameter_overrides=[
+                 Parameter("overrides", Parameter.Type.STRING_ARRAY, SMALL),
+                 Parameter("out_dir", value=str(tmp_path / "run")), Parameter("start_paused", value=True)])]
+    ctl = nodes[-1]
+    probe = rclpy.create_node("probe", context=ctx)
+    nodes.append(probe)
+    ex = SingleThreadedExecutor(context=ctx)
+    for n in nodes:
+        ex.add_node(n)
+    from satqnet_ros.scheduler_api import QOS_SERVICE
+    from std_srvs.srv import SetBool
+
+    pause = probe.create_client(SetBool, "/satqnet/controller_node/pause")
+    get_path = probe.create_client(GetPath, "/satqnet/controller_node/get_path", qos_profile=QOS_SERVICE)
+    store = ViewStore(sc.cities.name, sc.city_station)
+    tap, stop = live_source(store, ctx)
+    srv = ViewServer(store, "127.0.0.1", 0)
+    names = list(sc.cities.name)
+    try:
+        assert spin_until(ex, lambda: pause.service_is_ready() and store.path_service.client.service_is_ready()
+                          and {"/satqnet/edges", "/satqnet/satellites"} <= set(tap.types)
+                          and store.stations is not None, DEADLINE_S)
+        f = pause.call_async(SetBool.Request(data=False))
+        assert spin_until(ex, lambda: ctl.done.done(), DEADLINE_S * 2)
+        assert f.result().success
+        assert spin_until(ex, lambda: len(store.metrics) == sc.n_epochs and store.frame()["k"] == sc.n_epochs - 1,
+                          DEADLINE_S)
+        k = sc.n_epochs - 1
+        sim = messages.SimTime.from_config(cfg)
+        answers = {}
+        for a, b in [(0, 1), (0, len(names) - 1), (2, 3)]:
+            # the view's query runs in an HTTP thread while this one spins the controller
+            import threading
+
+            def ask(a=a, b=b):
+                answers[(a, b)] = _get(srv.url + "api/path?a=" + urllib.parse.quote(names[a]) + "&b="
+                                       + urllib.parse.quote(names[b]))
+
+            th = threading.Thread(target=ask)
+            th.start()
+            assert spin_until(ex, lambda: not th.is_alive(), DEADLINE_S)
+            fr = get_path.call_async(GetPath.Request(city_a=names[a], city_b=names[b], stamp=sim.stamp(k)))
+            assert spin_until(ex, fr.done, DEADLINE_S)
+            r, p = fr.result(), answers[(a, b)]
+            assert p["source"] == "controller" and p["epoch"] == k
+            assert p["connected"] == r.ok
+            assert (p["stations"], p["satellites"], p["rates_hz"]) == (
+                list(r.stations), list(r.satellites), list(r.rates_hz))
+            if r.ok:
+                assert p["stations"][0] == int(sc.city_station[a]) and p["stations"][-1] == int(sc.city_station[b])
+                assert p["bottleneck_hz"] == min(p["rates_hz"])
+    finally:
+        stop.set()
+        srv.close()
+        ex.shutdown()
+        for n in nodes:
+            n.destroy_node()
+        tap.destroy_node()
 
 
 def test_view_replays_an_mcap(live):
@@ -141,6 +214,9 @@ def test_view_replays_an_mcap(live):
     assert store.status.startswith("replayed")
     assert [m["k"] for m in store.metrics] == live["rows"]["k"].tolist()
     assert store.frame()["k"] == N_EPOCHS - 1
+    names = list(sc.cities.name)
+    p = store.path(names[0], names[1])  # a replayed file has no controller: the view's own path
+    assert p["source"] == "view" and p["connected"] == (len(p["stations"]) > 0)
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path):

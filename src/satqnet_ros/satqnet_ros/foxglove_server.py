@@ -3,10 +3,12 @@
 A :class:`~satqnet_ros.tap.TopicTap` hears every twin topic; each one is
 advertised as a Foxglove channel with its ``ros2msg`` schema and ``cdr``
 encoding (the bytes go out as received: Foxglove decodes ROS 2 messages
-itself). The PointCloud2 record tables are opaque to a plot, so two JSON
-channels carry their decoded form too: ``/satqnet/live/metrics``
-(:func:`live.metrics_record`: city_frac, lcc_frac, ...) and
-``/satqnet/live/forecast`` (:func:`live.forecast_record`). A latched topic
+itself; the typed ``satqnet_interfaces`` topics carry the ``.msg`` text of
+every type they use, found through the ament index). Two JSON channels carry
+flat forms the layout's plots read without array indexing:
+``/satqnet/live/metrics`` (:func:`live.metrics_record`: city_frac, lcc_frac,
+one ``up_<criterion>_<tag>`` per series, ...) and ``/satqnet/live/forecast``
+(:func:`live.forecast_record`: the wait per criterion and threshold). A latched topic
 (``ground_stations``) is sent again to every new subscriber.
 
 The server binds 127.0.0.1:8765 by default and refuses any other interface

@@ -1,10 +1,13 @@
 """The twin's tables as small JSON-ready dicts, for the live servers (Foxglove plots, ``satqnet view``).
 
-PointCloud2 record tables are opaque to a plot panel or a browser, so the
-servers also send these decoded forms: one metrics row per epoch
-(:func:`metrics_record`), the forecast of every (criterion, threshold)
-(:func:`forecast_record`), the stations once (:func:`stations_record`) and a
-map frame of satellites and links (:func:`frame_record`). NaN and inf become
+The PointCloud2 record tables (satellites, ground_stations, edges) are
+opaque to a browser and the typed ``Metrics``/``Forecast`` messages hold
+parallel arrays, so the servers also send these flat forms: one metrics row
+per epoch (:func:`metrics_rows` of a ``Metrics`` message ->
+:func:`metrics_record`), the forecast of every (criterion, threshold)
+(:func:`forecast_rows` of a ``Forecast`` -> :func:`forecast_record`), the
+stations once (:func:`stations_record`) and a map frame of satellites and
+links (:func:`frame_record`). NaN and inf become
 ``None`` (JSON has neither); their meaning is in the README topic contract.
 """
 

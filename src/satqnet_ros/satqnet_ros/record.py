@@ -7,7 +7,7 @@ own (zstd chunks), so the executor only queues bytes. The file has profile
 and ``cdr`` messages with log time = receive time (wall clock, ns) and
 publish time = the same; Foxglove, ``ros2 bag`` (mcap storage) and
 ``mcap_ros2`` open it. Channel metadata ``durability`` is
-``transient_local`` for latched topics (``ground_stations``), which the
+``transient_local`` for latched topics (``ground_stations``, ``cities``), which the
 replayer republishes latched.
 
 Replay: :func:`read_mcap` reads an MCAP front to back with the stream

@@ -15,8 +15,13 @@ request) serves the hand-written page ``web/view.html`` and a small JSON API:
 - ``/api/land``: a 2-degree land mask for the map (``web/land_2deg.json``,
   made once from the shipped GLOBE mask by :func:`land_grid`, which needs
   about 1 GB while it runs: ``python -m satqnet_ros.view_server``);
-- ``/api/path?a=CITY&b=CITY``: fewest-hop path of a city pair over the
-  newest edges (:func:`satqnet_core.scene.station_path`).
+- ``/api/path?a=CITY&b=CITY``: a path of a city pair in the newest frame's
+  epoch. Live, where the twin's controller runs, it is the scheduler
+  interface's answer (``controller_node/get_path``: widest path, with the
+  hop rates; ``"source": "controller"``, :class:`ControllerPaths`); without
+  a controller (a pipeline alone, a replayed file) the fewest-hop path over
+  the newest edges (:func:`satqnet_core.scene.station_path`,
+  ``"source": "view"``).
 """
 
 import json
@@ -33,12 +38,14 @@ from satqnet_core.errors import SatqnetError
 from .live import forecast_record, forecast_rows, frame_record, metrics_record, metrics_rows, stations_record
 from .messages import EDGE_DTYPE, SATELLITE_DTYPE, STATION_DTYPE, from_cloud
 
-__all__ = ["ViewStore", "ViewServer", "live_source", "mcap_source", "land_grid", "PAGE", "LAND", "DEFAULT_PORT"]
+__all__ = ["ViewStore", "ViewServer", "ControllerPaths", "live_source", "mcap_source", "land_grid", "PAGE", "LAND",
+           "DEFAULT_PORT"]
 
 PAGE = Path(__file__).resolve().parent / "web" / "view.html"
 LAND = PAGE.with_name("land_2deg.json")
 DEFAULT_PORT = 8766
 _MAX_METRICS = 200_000  # rows kept (a 55 h run at 1 s epochs)
+_PATH_TIMEOUT_S = 5.0  # a controller that does not answer in time: the view's own path
 
 
 def land_grid(step_deg=2.0):
@@ -79,6 +86,7 @@ class ViewStore:
         self.frame_key = None
         self.status = "waiting for the twin"
         self.messages = 0
+        self.path_service = None  # ControllerPaths (live, where the controller runs) or None
 
     def feed(self, topic, type_name, data, log_time_ns=None):
         """Take one serialized message of a twin topic (a TopicTap sink)."""
@@ -124,7 +132,7 @@ class ViewStore:
                 return None
             return (from_cloud(self._sats[self.frame_key], SATELLITE_DTYPE),
                     from_cloud(self._edges[self.frame_key], EDGE_DTYPE),
-                    self.metrics[-1]["k"] if self.metrics else None)
+                    self.metrics[-1]["k"] if self.metrics else None, self.frame_key)
 
     def frame(self):
         t = self._frame_tables()
@@ -135,35 +143,100 @@ class ViewStore:
     def stations_json(self):
         with self._lock:
             st = self.stations
-        out = stations_record(st) if st is not None else {"lat_deg": [], "lon_deg": [], "city": []}
+        out = stations_record(st) if st is not None else {"lat_deg": [], "lon_deg": [], "n_cities": []}
         out["city_names"] = self.city_names
         out["city_station"] = self.city_station.tolist()
         out["rate_range_hz"] = self.rate_range_hz
         return out
 
     def path(self, a, b):
-        """Stations and serving satellites of the fewest-hop path between cities a and b."""
+        """Stations and serving satellites of a path between cities a and b in the newest frame's epoch.
+
+        The controller's widest path (``get_path``) where :attr:`path_service`
+        reaches one, else the fewest-hop path over the frame's edges.
+        """
         from satqnet_core.scene import pair_stations
 
         pair = pair_stations(self.city_names, self.city_station, [a, b], key="path")
         t = self._frame_tables()
         if t is None or self.stations is None:
-            return {"connected": False, "stations": [], "satellites": [], "reason": "no epoch yet"}
-        sats, edges, _k = t
+            return {"connected": False, "stations": [], "satellites": [], "reason": "no epoch yet", "source": "view"}
+        _sats, edges, _k, stamp = t
+        if self.path_service is not None:
+            answer = self.path_service(a, b, stamp)
+            if answer is not None:
+                return answer
         hops = self._path_fn(len(self.stations), edges["station_a"], edges["station_b"], pair[0], pair[1])
         via = {}
-        for u, v, s in zip(edges["station_a"].tolist(), edges["station_b"].tolist(), edges["satellite"].tolist()):
+        rate = {}
+        for u, v, s, r in zip(edges["station_a"].tolist(), edges["station_b"].tolist(), edges["satellite"].tolist(),
+                              edges["rate_hz"].tolist()):
             via[(u, v)] = via[(v, u)] = s
+            rate[(u, v)] = rate[(v, u)] = r
+        rates = [rate[(u, v)] for u, v in zip(hops[:-1], hops[1:])]
         return {"connected": bool(hops), "stations": hops,
-                "satellites": [via[(u, v)] for u, v in zip(hops[:-1], hops[1:])]}
+                "satellites": [via[(u, v)] for u, v in zip(hops[:-1], hops[1:])],
+                "rates_hz": rates, "bottleneck_hz": min(rates) if rates else 0.0, "source": "view"}
 
 
-def live_source(store, context=None, topics=None):
-    """A tap feeding ``store`` from the running twin, spun in a daemon thread; returns (tap, stop)."""
+class ControllerPaths:
+    """The view's city-pair query through the controller's ``~/get_path`` service (the scheduler interface).
+
+    ``paths(a, b, stamp)`` -> the /api/path answer (``"source": "controller"``),
+    or None where no controller answers (the caller then finds its own path).
+    Called from the HTTP threads while ``node`` is spun in another thread.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node the client lives on (the view's tap).
+    service : str
+        Absolute service name.
+    """
+
+    def __init__(self, node, service="/satqnet/controller_node/get_path"):
+        from satqnet_interfaces.srv import GetPath
+
+        from .scheduler_api import QOS_SERVICE
+
+        self._request = GetPath.Request
+        self.client = node.create_client(GetPath, service, qos_profile=QOS_SERVICE)
+        self._lock = threading.Lock()
+
+    def __call__(self, a, b, stamp):
+        from builtin_interfaces.msg import Time
+
+        if not self.client.service_is_ready():
+            return None
+        done = threading.Event()
+        request = self._request(city_a=a, city_b=b, stamp=Time(sec=stamp[0], nanosec=stamp[1]), metric="widest")
+        with self._lock:  # rclpy clients are not thread-safe; the HTTP server runs one thread per request
+            future = self.client.call_async(request)
+        future.add_done_callback(lambda _f: done.set())
+        if not done.wait(_PATH_TIMEOUT_S) or future.result() is None:
+            return None
+        r = future.result()
+        if not r.ok and not r.message.startswith("no path"):
+            raise SatqnetError(f"path: {r.message}")
+        return {"connected": bool(r.ok), "stations": [int(s) for s in r.stations] if r.ok else [],
+                "satellites": [int(s) for s in r.satellites] if r.ok else [],
+                "rates_hz": [float(x) for x in r.rates_hz] if r.ok else [],
+                "bottleneck_hz": float(r.bottleneck_hz) if r.ok else 0.0, "epoch": int(r.epoch),
+                "source": "controller", "message": r.message}
+
+
+def live_source(store, context=None, topics=None, path_service="/satqnet/controller_node/get_path"):
+    """A tap feeding ``store`` from the running twin, spun in a daemon thread; returns (tap, stop).
+
+    ``path_service``: the controller's ``get_path`` the view's city-pair query
+    asks first (None: the view's own path only).
+    """
     from .common import make_executor
     from .tap import TopicTap
 
     tap = TopicTap(store.feed, topics=topics, node_name="satqnet_view", context=context)
+    if path_service:
+        store.path_service = ControllerPaths(tap, path_service)
     ex = make_executor("single", context)
     ex.add_node(tap)
     stop = threading.Event()
