@@ -14,7 +14,8 @@ Replay: :func:`read_mcap` reads an MCAP front to back with the stream
 reader, so a file cut short (a recorder killed without closing) still gives
 every message before the cut; :class:`McapSource.stopped` says where the
 reading stopped. :func:`replay` publishes the messages with their recorded
-spacing divided by ``rate`` (or back to back), ``/clock`` included.
+spacing divided by ``rate`` (or back to back), ``/clock`` included, and waits (10 s at most per
+topic) until the subscribers have acknowledged the last ones.
 """
 
 import queue
@@ -37,6 +38,7 @@ PROFILE = "ros2"
 SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"
 _CLOSE = object()
+_ACK_TIMEOUT_S = 10.0  # longest wait per topic for subscribers to acknowledge the last messages
 
 
 class RecordError(SatqnetError):
@@ -361,6 +363,12 @@ def replay(path, context=None, rate=1.0, topics=None, start_delay_s=1.0, spin=No
             i += 1
             if progress is not None and i % 1000 == 0:
                 progress(i)
+        # reliable delivery of the last messages finishes before the publishers go away (a process that
+        # exits right after publishing loses what its subscribers have not acknowledged yet)
+        from rclpy.duration import Duration
+
+        for p in pubs.values():
+            p.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT_S))
         return ReplayResult(published=sum(counts.values()), stopped=source.stopped, topics=counts)
     finally:
         node.destroy_node()
