@@ -74,6 +74,61 @@ def test_positions_from_the_scenario_give_the_same_trace(small_scenario):
     assert_traces_equal(run_trace(small_scenario, fast_orbit=False), run_trace(small_scenario))
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_any_thread_count_gives_the_per_epoch_trace(small_scenario, threads):
+    # short chunks: every worker jumps between chunks (its candidate lists
+    # and heads are carried across the jump or rebuilt), uneven last block
+    ref = per_epoch_trace(small_scenario)
+    for chunk in (5, 16):
+        trace = run_trace(small_scenario, threads=threads, block_epochs=chunk)
+        assert trace.timing["threads"] == float(min(threads, -(-small_scenario.n_epochs // chunk)))
+        assert_traces_equal(trace, ref)
+    assert_traces_equal(run_trace(small_scenario, threads=threads), ref)
+
+
+@pytest.mark.parametrize("overrides", [
+    ["service.policy=bpc", "service.terminals=3", "service.neighborhood=hub_nearest"],
+    ["constellation.altitude_km=1400", "ground.alpha=-1", "ground.d_eq_km=1500", "service.terminals=7"],
+])
+def test_threaded_path_matches_for_other_policies_and_given_positions(overrides):
+    scn = Scenario.from_config(load_config(overrides=SMALL + ["time.horizon_s=40", "analysis.windows_s=[1,10]"]
+                                           + overrides))
+    ref = per_epoch_trace(scn)
+    for threads in (2, 3):
+        assert_traces_equal(run_trace(scn, threads=threads, block_epochs=6), ref)
+        assert_traces_equal(run_trace(scn, threads=threads, block_epochs=6, fast_orbit=False), ref)
+
+
+def test_threaded_counters_add_up_the_workers(small_scenario):
+    one, two = LinkService.from_scenario(small_scenario), LinkService.from_scenario(small_scenario)
+    run_trace(small_scenario, link=one, threads=1)
+    run_trace(small_scenario, link=two, threads=2, block_epochs=16)
+    # visible_pairs counts the candidates evaluated (heads): work, not a result
+    for name in ("raw_edges", "edges", "epochs"):
+        assert one.counters[name] == two.counters[name], name
+    assert two.counters["epochs"] == small_scenario.n_epochs
+
+
+def test_rebuilt_and_carried_candidate_lists_give_the_same_edges(small_scenario):
+    # a fresh LinkService (every list rebuilt) per epoch against one carried through
+    carried = LinkService.from_scenario(small_scenario)
+    for k in range(0, small_scenario.n_epochs, 3):
+        pos = small_scenario.satellite_ecef_m(k, k + 1)[0]
+        a, b = carried.edges(pos), LinkService.from_scenario(small_scenario).edges(pos)
+        for name in ("a", "b", "sat", "rate_hz"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
+def test_bad_thread_counts_are_one_line_errors(small_scenario, value, monkeypatch):
+    with pytest.raises(ValueError, match=r"threads must be an integer in \[1, 1024\]"):
+        run_trace(small_scenario, threads=value)
+    monkeypatch.setenv("SATQNET_THREADS", value)
+    from satqnet_core.engine import default_threads
+    with pytest.raises(ValueError, match=r"SATQNET_THREADS must be an integer in \[1, 1024\]"):
+        default_threads()
+
+
 def test_fast_propagator_equals_the_constellation_reference(small_scenario):
     assert fast_orbit_matches(small_scenario)
     rng = np.random.default_rng(3)
@@ -259,6 +314,9 @@ def test_bench_functions_run_on_tiny_cases(tmp_path):
     assert vis["pairs_per_epoch"] >= 0 and vis["speedup"] > 0
     win = bench.window_benchmark(epochs=30, windows=((10,), (30,), (1, 10, 30)), config_overrides=SMALL)
     assert [w["windows_n"] for w in win["cases"]] == [[10], [30], [1, 10, 30]]
+    thr = bench.thread_scaling(load_config(overrides=SMALL), (1, 2, 3), n_epochs=40, repeats=1)
+    assert thr["identical"] is True and thr["n_epochs"] == 40
+    assert set(thr["ratio_vs_1"]) == {"1", "2", "3"} and thr["ratio_vs_1"]["1"] == 1.0
     out = tmp_path / "results.json"
     bench.write_results(out, {"scaling": rows})
     assert "scaling" in bench.read_results(out)

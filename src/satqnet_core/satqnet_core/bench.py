@@ -53,6 +53,8 @@ __all__ = [
     "override_config",
     "per_epoch_costs",
     "run_target",
+    "THREAD_RATIO_TARGET",
+    "thread_scaling",
     "reference_comparison",
     "visibility_benchmark",
     "window_benchmark",
@@ -71,6 +73,7 @@ SATGENPY_S_PER_PAIR_EPOCH = 1.6e-5  # recorded figure for satgenpy (not installe
 VISIBILITY_SPEEDUP_TARGET = 1.0e4
 # "no more than": the longest window may cost this much more than the 10 s one (timing noise)
 WINDOW_COST_TOLERANCE = 1.10
+THREAD_RATIO_TARGET = 1.8  # engine wall time, 1 thread / 2 threads, same run (issue 13)
 SCALING_N_SATS = (500, 1000, 2500, 5000, 10000, 21600)
 SCALING_N_STATIONS = (300, 1000, 3000, 5000)
 PAPER_MAX_OVERRIDES = ("constellation.planes=360", "constellation.sats_per_plane=60",
@@ -102,10 +105,10 @@ def _peak_rss_gib():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2.0 ** 20
 
 
-def target_row(name, measured, limit, unit, passed, note=""):
-    """One line of the targets table."""
+def target_row(name, measured, limit, unit, passed, note="", at_least=False):
+    """One line of the targets table (``at_least``: the limit is a floor)."""
     return {"target": name, "measured": measured, "limit": limit, "unit": unit, "pass": bool(passed),
-            "note": note}
+            "note": note, "at_least": bool(at_least)}
 
 
 def override_config(cfg, overrides):
@@ -142,6 +145,54 @@ def warm_up():
         run_trace(scn)
         LinkService.from_scenario(scn).visible_pairs(scn.satellite_ecef_m(0, 1)[0])
     return time.perf_counter() - t0
+
+
+def thread_scaling(cfg, threads=(1, 2), n_epochs=None, repeats=2):
+    """The batch engine at several thread counts in one process, alternating (issue 13).
+
+    ``threads=1`` is the previous code path (the fused single-thread
+    kernel), so the ratios are measured against it in the same run. Each
+    count runs ``repeats`` times interleaved with the others; the best wall
+    time counts (the box may be loaded: the load average and the process
+    CPU time are recorded with it).
+
+    Returns
+    -------
+    dict
+        ``runs``: per thread count, ``wall_s`` and ``cpu_s`` (best wall and
+        its CPU time); ``ratio_vs_1``: wall(1) / wall(n); ``identical``:
+        every trace equal to the one-thread trace; the load averages.
+    """
+    from .engine import run_trace
+    from .scenario import Scenario
+
+    cfg = _shorter(cfg, n_epochs) if n_epochs else cfg
+    scn = Scenario.from_config(cfg)
+    run_trace(scn, threads=max(threads), block_epochs=8)  # every kernel loaded
+    load0 = [round(x, 2) for x in os.getloadavg()]
+    best = {}
+    ref = None
+    identical = True
+    for _ in range(int(repeats)):
+        for n in threads:
+            gc.collect()
+            c0 = time.process_time()
+            w0 = time.perf_counter()
+            tr = run_trace(scn, threads=n)
+            wall = time.perf_counter() - w0
+            cpu = time.process_time() - c0
+            if ref is None:
+                ref = tr
+            else:
+                identical &= all(np.array_equal(getattr(tr, f), getattr(ref, f)) for f in
+                                 ("lcc_frac", "city_frac", "S", "E", "n_edges", "win_pairs", "win_lcc", "accum"))
+            if n not in best or wall < best[n]["wall_s"]:
+                best[n] = {"wall_s": wall, "cpu_s": cpu}
+    one = best.get(1, best[min(best)])["wall_s"]
+    return {"n_epochs": scn.n_epochs, "n_satellites": scn.n_satellites, "n_stations": scn.n_stations,
+            "runs": {str(n): best[n] for n in threads}, "ratio_vs_1": {str(n): one / best[n]["wall_s"] for n in threads},
+            "identical": bool(identical), "load_average_start": load0,
+            "load_average_end": [round(x, 2) for x in os.getloadavg()]}
 
 
 def per_epoch_costs(scenario, epochs=300):

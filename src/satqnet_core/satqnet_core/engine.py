@@ -14,7 +14,9 @@ the same code:
 """
 
 import math
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +33,7 @@ from .kernels import (
     POLICY_BPC,
     POLICY_MPC,
     STATUS_CANDIDATES_FULL,
+    STATUS_EDGES_FULL,
     EdgeBuffers,
     ForestArgs,
     OrbitElements,
@@ -38,6 +41,8 @@ from .kernels import (
     TraceArgs,
     VisibilityCache,
     footprint_lambda_rad,
+    edges_block,
+    forest_block,
     link_args,
     propagate_ecef,
     rate_sum,
@@ -46,13 +51,42 @@ from .kernels import (
     visible_pairs,
 )
 
-__all__ = ["BATCH_BLOCK_EPOCHS", "EdgeList", "LinkService", "Connectivity", "Trace", "run_trace", "orbit_elements",
+__all__ = ["BATCH_BLOCK_EPOCHS", "THREAD_CHUNK_EPOCHS", "default_threads", "resolve_threads", "EdgeList", "LinkService", "Connectivity", "Trace", "run_trace", "orbit_elements",
            "fast_orbit_matches"]
 
 # Epochs per fused-kernel call and per block of Scenario.satellite_ecef_m:
 # the ROS orbit node propagates in the same aligned blocks, so both
 # front-ends feed the link model bit-identical coordinates.
 BATCH_BLOCK_EPOCHS = 64
+
+# Contiguous epochs one worker thread computes per block of the threaded
+# engine: a worker's candidate lists are rebuilt once after each jump to its
+# next chunk, so longer chunks rebuild less (and hold more edges in memory).
+THREAD_CHUNK_EPOCHS = 128
+
+
+def default_threads():
+    """Worker threads of the batch engine: ``SATQNET_THREADS``, else every core this process may use."""
+    env = os.environ.get("SATQNET_THREADS", "").strip()
+    if env:
+        return resolve_threads(env, "SATQNET_THREADS")
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def resolve_threads(threads, name="threads"):
+    """``threads`` as an int >= 1 (None: :func:`default_threads`); one clear error line otherwise."""
+    if threads is None:
+        return default_threads()
+    try:
+        n = int(str(threads).strip()) if not isinstance(threads, int) else threads
+    except ValueError:
+        n = 0
+    if isinstance(threads, bool) or n < 1 or n > 1024:
+        raise ValueError(f"{name} must be an integer in [1, 1024], got {threads!r}")
+    return n
 
 
 @dataclass
@@ -131,6 +165,19 @@ class LinkService:
         cand0 = int(16 + 4 * n_st * (1.0 - math.cos(cap)) / 2.0)
         self._cache = VisibilityCache(int(n_satellites), cand0, self.skin_rad, self.terminals)
         self._buf = EdgeBuffers(n_st, int(n_satellites), self._policy, self.terminals)
+
+    def worker(self):
+        """A LinkService with the same stations and link but its own state (candidate lists, buffers).
+
+        For a worker thread of the threaded engine: edges never depend on
+        the state, so every worker gives the same edges for the same positions.
+        """
+        w = object.__new__(LinkService)
+        w.link, w.terminals, w.hub_nearest, w._policy = self.link, self.terminals, self.hub_nearest, self._policy
+        w.skin_rad, w._st, w._params = self.skin_rad, self._st, self._params
+        w._cache = VisibilityCache(self._cache.n_sat, self._cache.capacity, self.skin_rad, self.terminals)
+        w._buf = EdgeBuffers(self._st.n, self._buf.n_sat, self._policy, self.terminals)
+        return w
 
     @classmethod
     def from_scenario(cls, scenario):
@@ -424,13 +471,18 @@ class _ForestState:
             ptr=self.ptr, n_epochs=int(f.n_epochs))
 
 
-def run_trace(scenario, progress=None, block_epochs=BATCH_BLOCK_EPOCHS, link=None, fast_orbit=None):
+def run_trace(scenario, progress=None, block_epochs=BATCH_BLOCK_EPOCHS, link=None, fast_orbit=None, threads=1):
     """Run the whole trace of a scenario (the batch engine).
 
-    Each block of epochs is one call of the fused kernel
+    With one thread, each block of epochs is one call of the fused kernel
     :func:`~satqnet_core.kernels.run_block` (positions -> edges -> window
-    forest), whose results are bit-identical to the per-epoch path
-    ``LinkService.edges`` + ``Connectivity.push`` fed with
+    forest). With more, worker threads compute the edges of contiguous
+    chunks of epochs (:func:`~satqnet_core.kernels.edges_block`, each with
+    its own candidate lists and buffers) while this thread runs the window
+    forest of the previous block in epoch order
+    (:func:`~satqnet_core.kernels.forest_block`); both kernels run without
+    the GIL. Every thread count gives the trace bit-identical to the
+    per-epoch path ``LinkService.edges`` + ``Connectivity.push`` fed with
     ``Scenario.satellite_ecef_m``.
 
     Parameters
@@ -440,21 +492,27 @@ def run_trace(scenario, progress=None, block_epochs=BATCH_BLOCK_EPOCHS, link=Non
         Called with the number of epochs just finished (for progress bars).
     block_epochs : int
         Epochs per kernel call (and per block of positions when the
-        positions come from ``Scenario.satellite_ecef_m``).
+        positions come from ``Scenario.satellite_ecef_m``); with threads,
+        epochs per worker chunk (default :data:`THREAD_CHUNK_EPOCHS`).
     link : LinkService, optional
-        The link service to use (its counters then tell the work done).
+        The link service to use (its counters then tell the work done, the
+        workers' included).
     fast_orbit : bool, optional
         Propagate inside the kernel; by default when
         :func:`fast_orbit_matches` (otherwise the positions come from
         ``Scenario.satellite_ecef_m``, block by block).
+    threads : int or None
+        Worker threads (None: :func:`default_threads`); 1 is the fused
+        single-thread path.
 
     Returns
     -------
     Trace
-        ``timing`` holds ``setup_s``, ``engine_s``, ``total_s`` and
-        ``fast_orbit`` (1.0 or 0.0).
+        ``timing`` holds ``setup_s``, ``engine_s``, ``total_s``,
+        ``fast_orbit`` (1.0 or 0.0) and ``threads``.
     """
     t0 = time.perf_counter()
+    n_threads = resolve_threads(threads)
     link = link or LinkService.from_scenario(scenario)
     conn = Connectivity.from_scenario(scenario)
     f = conn.forest
@@ -464,11 +522,24 @@ def run_trace(scenario, progress=None, block_epochs=BATCH_BLOCK_EPOCHS, link=Non
     fs = _ForestState(f)
     tr = TraceArgs(S=conn.S, E=conn.E, n_edges=conn.n_edges, inst_pairs=f.inst_pairs, inst_lcc=f.inst_lcc,
                    win_pairs=f.win_pairs, win_lcc=f.win_lcc, accum=f.accum)
+    orbit_t = orbit.args()
+    t_setup = time.perf_counter() - t0
+    if n_threads == 1:
+        _run_fused(scenario, link, fs, tr, f, orbit_t, bool(fast_orbit), block_epochs, progress)
+    else:
+        chunk = THREAD_CHUNK_EPOCHS if block_epochs == BATCH_BLOCK_EPOCHS else block_epochs
+        _run_threaded(scenario, link, fs, tr, f, orbit_t, bool(fast_orbit), chunk, n_threads, progress)
+    t_end = time.perf_counter()
+    timing = {"setup_s": t_setup, "engine_s": t_end - t0 - t_setup, "total_s": t_end - t0,
+              "fast_orbit": 1.0 if fast_orbit else 0.0, "threads": float(n_threads)}
+    return conn.trace(timing)
+
+
+def _run_fused(scenario, link, fs, tr, f, orbit_t, fast_orbit, block_epochs, progress):
+    # the single-thread engine: one run_block call per block
     n_sat = scenario.n_satellites
     pos = np.zeros((n_sat, 3))
     no_block = np.zeros((0, n_sat, 3))
-    orbit_t = orbit.args()
-    t_setup = time.perf_counter() - t0
     K = scenario.n_epochs
     step = float(scenario.step_s)
     block = max(1, int(block_epochs))
@@ -479,13 +550,112 @@ def run_trace(scenario, progress=None, block_epochs=BATCH_BLOCK_EPOCHS, link=Non
         while k < k1:
             st, vc, lk, eb = link.kernel_args(n_sat)
             given = no_block if fast_orbit else pos_block[k - k0:]
-            k, status = run_block(k, k1, step, bool(fast_orbit), orbit_t, pos, given, st, vc, lk, eb, fs.args, tr)
+            k, status = run_block(k, k1, step, fast_orbit, orbit_t, pos, given, st, vc, lk, eb, fs.args, tr)
             if status:
                 link.grow_candidates(status)
         f.mark_filled(k1)
         if progress is not None:
             progress(k1 - k0)
-    t_end = time.perf_counter()
-    timing = {"setup_s": t_setup, "engine_s": t_end - t0 - t_setup, "total_s": t_end - t0,
-              "fast_orbit": 1.0 if fast_orbit else 0.0}
-    return conn.trace(timing)
+
+
+class _EdgeChunk:
+    """One worker's edges of a chunk of epochs (CSR by epoch), grown on demand."""
+
+    def __init__(self, n_epochs, capacity):
+        self.off = np.zeros(n_epochs + 1, np.int64)
+        self.grow(capacity)
+
+    def grow(self, capacity):
+        old = getattr(self, "a", None)
+        a, b, r = np.empty(capacity, np.int32), np.empty(capacity, np.int32), np.empty(capacity)
+        if old is not None:
+            a[:old.shape[0]], b[:old.shape[0]], r[:old.shape[0]] = self.a, self.b, self.r
+        self.a, self.b, self.r = a, b, r
+
+
+def _edges_chunk(link, chunk, k0, k1, step, fast_orbit, orbit_t, pos, pos_block):
+    # a worker's job: the edges of epochs k0..k1-1 into chunk (no GIL in the kernel)
+    n_sat = pos.shape[0]
+    chunk.off[0] = 0
+    k = k0
+    while k < k1:
+        st, vc, lk, eb = link.kernel_args(n_sat)
+        given = pos_block[k - k0:] if pos_block is not None else _no_block(n_sat)
+        k, status = edges_block(k, k1, step, fast_orbit, orbit_t, pos, given, st, vc, lk, eb,
+                                chunk.off[k - k0:], chunk.a, chunk.b, chunk.r)
+        if status == STATUS_EDGES_FULL:
+            chunk.grow(2 * chunk.a.shape[0])
+        elif status:
+            link.grow_candidates(status)
+
+
+_NO_BLOCK = {}
+
+
+def _no_block(n_sat):
+    # the empty positions block the kernel reads when it propagates itself
+    blk = _NO_BLOCK.get(n_sat)
+    if blk is None:
+        blk = _NO_BLOCK[n_sat] = np.zeros((0, n_sat, 3))
+    return blk
+
+
+def _run_threaded(scenario, link, fs, tr, f, orbit_t, fast_orbit, chunk_epochs, n_threads, progress):
+    # Workers compute block b's edges (one contiguous chunk each) while this
+    # thread runs block b-1's forest; two sets of chunk buffers alternate.
+    n_sat = scenario.n_satellites
+    K = scenario.n_epochs
+    step = float(scenario.step_s)
+    chunk_epochs = max(1, int(chunk_epochs))
+    n_threads = max(1, min(n_threads, -(-K // chunk_epochs)))
+    workers = [link] + [link.worker() for _ in range(n_threads - 1)]
+    pos = [np.zeros((n_sat, 3)) for _ in range(n_threads)]
+    cap0 = chunk_epochs * max(64, 4 * link.n_stations)
+    bufs = [[_EdgeChunk(chunk_epochs, cap0) for _ in range(n_threads)] for _ in range(2)]
+    block = chunk_epochs * n_threads
+    pending = None  # (k0, [(c0, c1, chunk)], futures) of the block whose forest is next
+
+    def forest(prev):
+        k0, parts, futs = prev
+        for fut in futs:
+            fut.result()
+        for c0, c1, ch in parts:
+            forest_block(c0, c1, ch.off, ch.a, ch.b, ch.r, fs.args, tr)
+        k1 = parts[-1][1]
+        f.mark_filled(k1)
+        if progress is not None:
+            progress(k1 - k0)
+
+    with ThreadPoolExecutor(max_workers=n_threads, thread_name_prefix="satqnet-edges") as pool:
+        try:
+            for i, k0 in enumerate(range(0, K, block)):
+                k1 = min(K, k0 + block)
+                pos_block = None if fast_orbit else np.ascontiguousarray(scenario.satellite_ecef_m(k0, k1))
+                if pending is not None:
+                    # a worker's state (candidate lists, buffers) serves one chunk at a time
+                    for fut in pending[2]:
+                        fut.result()
+                parts, futs = [], []
+                for w in range(n_threads):
+                    c0 = k0 + w * chunk_epochs
+                    c1 = min(k1, c0 + chunk_epochs)
+                    if c0 >= c1:
+                        break
+                    ch = bufs[i % 2][w]
+                    given = None if pos_block is None else pos_block[c0 - k0:c1 - k0]
+                    futs.append(pool.submit(_edges_chunk, workers[w], ch, c0, c1, step, fast_orbit, orbit_t,
+                                            pos[w], given))
+                    parts.append((c0, c1, ch))
+                if pending is not None:
+                    forest(pending)
+                pending = (k0, parts, futs)
+            if pending is not None:
+                forest(pending)
+                pending = None
+        finally:
+            if pending is not None:
+                for fut in pending[2]:
+                    fut.cancel()
+    counters = link._buf.counters
+    for w in workers[1:]:
+        counters += w._buf.counters

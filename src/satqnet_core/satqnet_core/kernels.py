@@ -81,6 +81,9 @@ __all__ = [
     "fill_windows",
     "fill_accumulation",
     "run_block",
+    "edges_block",
+    "forest_block",
+    "STATUS_EDGES_FULL",
 ]
 
 POLICY_BPC = 0
@@ -90,6 +93,9 @@ POLICY_MPC = 1
 # are too small; the caller grows them and repeats the epoch (results do not
 # depend on buffer sizes).
 STATUS_CANDIDATES_FULL = -1
+# Negative return code of edges_block: the block's edge arrays are full; the
+# caller grows them and resumes at the epoch returned.
+STATUS_EDGES_FULL = -2
 
 # edge keys a*N + b (+1) must fit in the upper 32 bits of a hash slot
 MAX_STATIONS = 46340
@@ -1400,3 +1406,80 @@ def run_block(k0, k1, step_s, use_orbit, orbit, pos, pos_block, st, vc, lk, eb, 
         _fill_windows(k, n_epochs, win_n, rec_w, rec_p, rec_l, nrec, win_pairs, win_lcc)
         _fill_accumulation(k, rec_w, rec_p, rec_l, nrec, need_pairs, need_lcc, ptr, accum)
     return k1, 0
+
+
+@njit(cache=True, nogil=True)
+def edges_block(k0, k1, step_s, use_orbit, orbit, pos, pos_block, st, vc, lk, eb, e_off, e_a, e_b, e_r):
+    """Service edges of epochs k0..k1-1 into one block's arrays, without the GIL.
+
+    The first half of :func:`run_block` (positions and :func:`service_edges`
+    per epoch), for a worker thread of the threaded batch engine: epoch
+    ``k0 + i`` gets the edges ``e_off[i]:e_off[i + 1]`` of ``e_a, e_b``
+    (stations, sorted by (a, b)) and ``e_r`` (rates, 1/s). ``e_off[0]`` is
+    set by the caller (0 for a fresh block; kept when resuming).
+
+    The state in ``vc`` / ``eb`` (candidate lists, heads, rings, hash size)
+    only changes the speed, so any split of the epochs over threads, each
+    with its own state, gives the same edges (tests/test_perf_equivalence.py).
+
+    Returns
+    -------
+    k, status : int
+        ``(k1, 0)`` when done; otherwise the first epoch not done and
+        :data:`STATUS_CANDIDATES_FULL` or :data:`STATUS_EDGES_FULL`.
+    """
+    out_a, out_b, out_r = eb.out_a, eb.out_b, eb.out_r
+    cap = e_a.shape[0]
+    for k in range(k0, k1):
+        if use_orbit:
+            _propagate_epoch(k * step_s, orbit, pos)
+            n = _epoch_edges(pos, st, vc, lk, eb)
+        else:
+            n = _epoch_edges(pos_block[k - k0], st, vc, lk, eb)
+        if n < 0:
+            return k, n
+        o = e_off[k - k0]
+        if o + n > cap:
+            return k, STATUS_EDGES_FULL
+        for i in range(n):
+            e_a[o + i] = out_a[i]
+            e_b[o + i] = out_b[i]
+            e_r[o + i] = out_r[i]
+        e_off[k - k0 + 1] = o + n
+    return k1, 0
+
+
+@njit(cache=True, nogil=True)
+def forest_block(k0, k1, e_off, e_a, e_b, e_r, fs, tr):
+    """The second half of :func:`run_block` over a block from :func:`edges_block`, without the GIL.
+
+    E_k, S_k and |E_k| (:func:`rate_sum`), the window forest
+    (:func:`forest_push`, :func:`fill_windows`, :func:`fill_accumulation`)
+    for epochs k0..k1-1 in order: the same compiled functions on the same
+    edges as :func:`run_block`, so the same trace to the bit.
+    """
+    fa, fb, fw, nf_arr, na, nb, nw = fs.fa, fs.fb, fs.fw, fs.nf, fs.na, fs.nb, fs.nw
+    st_cities, parent, size, cities = fs.st_cities, fs.parent, fs.size, fs.cities
+    rec_w, rec_p, rec_l, win_n, ptr, n_epochs = fs.rec_w, fs.rec_p, fs.rec_l, fs.win_n, fs.ptr, fs.n_epochs
+    need_pairs, need_lcc = fs.need_pairs, fs.need_lcc
+    S, E, n_edges, inst_pairs, inst_lcc = tr.S, tr.E, tr.n_edges, tr.inst_pairs, tr.inst_lcc
+    win_pairs, win_lcc, accum = tr.win_pairs, tr.win_lcc, tr.accum
+    for k in range(k0, k1):
+        o = e_off[k - k0]
+        n = e_off[k - k0 + 1] - o
+        e = rate_sum(e_r[o:], n)
+        E[k] = e
+        S[k] = e / n if n else 0.0  # M7: S_k = 0 when E_k is empty
+        n_edges[k] = n
+        nf = nf_arr[0]
+        kf, nrec = forest_push(k, e_a[o:], e_b[o:], n, fa, fb, fw, nf, st_cities, parent, size, cities,
+                               na, nb, nw, rec_w, rec_p, rec_l)
+        for i in range(kf):
+            fa[i] = na[i]
+            fb[i] = nb[i]
+            fw[i] = nw[i]
+        nf_arr[0] = kf
+        inst_pairs[k] = rec_p[0]
+        inst_lcc[k] = rec_l[0]
+        _fill_windows(k, n_epochs, win_n, rec_w, rec_p, rec_l, nrec, win_pairs, win_lcc)
+        _fill_accumulation(k, rec_w, rec_p, rec_l, nrec, need_pairs, need_lcc, ptr, accum)

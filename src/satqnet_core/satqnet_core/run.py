@@ -9,7 +9,7 @@ a trace that another front-end assembled (the ROS controller), so every
 import time
 from dataclasses import dataclass, field
 
-from .engine import Trace, run_trace
+from .engine import Trace, default_threads, run_trace
 from .results import summarize
 from .scenario import Scenario
 
@@ -44,7 +44,7 @@ class RunResult:
         return cls(scenario, trace, summary, {"statistics_s": time.perf_counter() - t0})
 
 
-def run_config(cfg, progress=None, scenario=None, link=None):
+def run_config(cfg, progress=None, scenario=None, link=None, threads=None):
     """Run one resolved config through the batch engine and summarise it.
 
     Parameters
@@ -59,12 +59,15 @@ def run_config(cfg, progress=None, scenario=None, link=None):
     link : engine.LinkService, optional
         Passed to :func:`~satqnet_core.engine.run_trace` (its counters then
         tell the work done).
+    threads : int, optional
+        Engine threads (default :func:`~satqnet_core.engine.default_threads`:
+        ``SATQNET_THREADS``, else every core); the results never depend on it.
 
     Returns
     -------
     RunResult
         ``timing``: ``setup_s``, ``engine_s``, ``total_s`` and
-        ``fast_orbit`` of ``run_trace``, ``scenario_s`` (only when the
+        ``fast_orbit``, ``threads`` of ``run_trace``, ``scenario_s`` (only when the
         scenario is built here), ``statistics_s`` and ``wall_s`` (this
         call).
     """
@@ -73,7 +76,7 @@ def run_config(cfg, progress=None, scenario=None, link=None):
     if scenario is None:
         scenario = Scenario.from_config(cfg)
         timing["scenario_s"] = time.perf_counter() - t0
-    trace = run_trace(scenario, progress=progress, link=link)
+    trace = run_trace(scenario, progress=progress, link=link, threads=default_threads() if threads is None else threads)
     result = RunResult.from_trace(scenario, trace)
     engine = {k: float(v) for k, v in trace.timing.items()}
     result.timing = {**engine, **timing, **result.timing, "wall_s": time.perf_counter() - t0}

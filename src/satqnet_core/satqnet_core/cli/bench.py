@@ -1,4 +1,4 @@
-"""``satqnet bench [engine|visibility|scaling|all]``: the performance targets.
+"""``satqnet bench [engine|threads|visibility|scaling|all]``: the performance targets.
 
 Each target is one function in :data:`TARGETS` that takes the resolved
 config and the parsed arguments and returns ``(section, rows)``: a dict for
@@ -123,8 +123,27 @@ def target_scaling(cfg, args):
     return {"scaling": {"epochs": epochs, "rows": rows, "cost_model": model}}, [row]
 
 
+def target_threads(cfg, args):
+    """Issue 13: the engine on 2 threads against 1 (the previous path), same run, same scenario."""
+    n = 1800 if args.quick else None
+    _say("engine threads: 1 (previous fused path) vs 2, alternating" + (f" ({n} epochs)" if n else ""))
+    res = bench.thread_scaling(cfg, (1, 2), n_epochs=n)
+    for k, r in res["runs"].items():
+        _say(f"  {k} thread(s): wall {_fmt_s(r['wall_s'])}, CPU {_fmt_s(r['cpu_s'])}, "
+             f"x{res['ratio_vs_1'][k]:.2f} vs 1")
+    _say(f"  identical traces: {res['identical']}; load average {res['load_average_start']} -> "
+         f"{res['load_average_end']}")
+    ratio = res["ratio_vs_1"]["2"]
+    row = bench.target_row("engine, 2 threads vs 1 (same run)", ratio, bench.THREAD_RATIO_TARGET, "x",
+                           ratio >= bench.THREAD_RATIO_TARGET and res["identical"],
+                           f"load {res['load_average_start'][0]:.1f} on {bench.machine_info()['cpu_count']} CPUs",
+                           at_least=True)
+    return {"threads": res}, [row]
+
+
 TARGETS = {
     "engine": target_engine,
+    "threads": target_threads,
     "visibility": target_visibility,
     "scaling": target_scaling,
 }
@@ -154,7 +173,7 @@ def cmd_bench(args):
         m = r["measured"]
         lim = r["limit"]
         mtxt = "-" if m is None else (f"{m:.3g}" if abs(m) < 1e4 else f"{m:.3e}")
-        ltxt = f"{'>=' if r['target'].startswith('3') else '<='} {lim:g}"
+        ltxt = f"{'>=' if r.get('at_least') or r['target'].startswith('3') else '<='} {lim:g}"
         _say(f"{r['target']:<58} {mtxt:>10} {ltxt:>8}  {'PASS' if r['pass'] else 'FAIL'}"
              + (f"  ({r['note']})" if r["note"] else ""))
     wall = time.perf_counter() - t0

@@ -56,7 +56,7 @@ def cmd_run(args):
     run_dir = RunDir(out, cfg)
     bar = _Progress(scenario.n_epochs, "sim epochs", disable=args.quiet)
     try:
-        result = run_config(cfg, progress=bar, scenario=scenario)
+        result = run_config(cfg, progress=bar, scenario=scenario, threads=args.threads)
     except KeyboardInterrupt:
         bar.close()
         run_dir.mark_interrupted("KeyboardInterrupt before the last epoch")
@@ -81,6 +81,17 @@ def cmd_run(args):
     return 0
 
 
+def _threads_arg(text):
+    import argparse
+
+    from ..engine import resolve_threads
+
+    try:
+        return resolve_threads(text, "--threads")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def register(sub):
     """Add the ``run`` verb."""
     p = sub.add_parser("run", help="run one simulation (default: the baseline) and write a run directory")
@@ -88,4 +99,6 @@ def register(sub):
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC timestamp>-<config hash>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--threads", metavar="N", type=_threads_arg, default=None,
+                   help="engine threads (default: SATQNET_THREADS, else every core); results never depend on it")
     p.set_defaults(func=cmd_run)

@@ -166,6 +166,9 @@ def run_sweep(points, out_dir, spec=None, workers=None, dask=None, retry_failed=
         if path not in cities:
             cities[path] = Path(path).read_bytes()
     n_workers = int(workers) if workers else _default_workers()
+    # each worker process's engine gets its share of the cores (children inherit the variable)
+    threads_env = os.environ.get("SATQNET_THREADS")
+    os.environ["SATQNET_THREADS"] = threads_env or str(max(1, _default_workers() // n_workers))
     backend = DaskBackend(dask, n_workers) if dask else LocalBackend(n_workers)
     bar = None
     if progress:
@@ -210,5 +213,9 @@ def run_sweep(points, out_dir, spec=None, workers=None, dask=None, retry_failed=
         if bar is not None:
             bar.close()
         backend.close(cancel=cancel)
+        if threads_env is None:
+            os.environ.pop("SATQNET_THREADS", None)
+        else:
+            os.environ["SATQNET_THREADS"] = threads_env
         outcome.wall_s = time.perf_counter() - t0
     return outcome
