@@ -190,7 +190,8 @@ def thread_scaling(cfg, threads=(1, 2), n_epochs=None, repeats=2):
                 best[n] = {"wall_s": wall, "cpu_s": cpu}
     one = best.get(1, best[min(best)])["wall_s"]
     return {"n_epochs": scn.n_epochs, "n_satellites": scn.n_satellites, "n_stations": scn.n_stations,
-            "runs": {str(n): best[n] for n in threads}, "ratio_vs_1": {str(n): one / best[n]["wall_s"] for n in threads},
+            "runs": {str(n): best[n] for n in threads},
+            "ratio_vs_1": {str(n): one / best[n]["wall_s"] for n in threads},
             "identical": bool(identical), "load_average_start": load0,
             "load_average_end": [round(x, 2) for x in os.getloadavg()]}
 

@@ -51,7 +51,8 @@ from .kernels import (
     visible_pairs,
 )
 
-__all__ = ["BATCH_BLOCK_EPOCHS", "THREAD_CHUNK_EPOCHS", "default_threads", "resolve_threads", "EdgeList", "LinkService", "Connectivity", "Trace", "run_trace", "orbit_elements",
+__all__ = ["BATCH_BLOCK_EPOCHS", "THREAD_CHUNK_EPOCHS", "default_threads", "resolve_threads",
+           "EdgeList", "LinkService", "Connectivity", "Trace", "run_trace", "orbit_elements",
            "fast_orbit_matches"]
 
 # Epochs per fused-kernel call and per block of Scenario.satellite_ecef_m:
