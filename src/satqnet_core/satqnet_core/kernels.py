@@ -84,6 +84,8 @@ __all__ = [
     "edges_block",
     "forest_block",
     "STATUS_EDGES_FULL",
+    "visible_sets",
+    "edges_from_visible",
 ]
 
 POLICY_BPC = 0
@@ -1483,3 +1485,102 @@ def forest_block(k0, k1, e_off, e_a, e_b, e_r, fs, tr):
         inst_lcc[k] = rec_l[0]
         _fill_windows(k, n_epochs, win_n, rec_w, rec_p, rec_l, nrec, win_pairs, win_lcc)
         _fill_accumulation(k, rec_w, rec_p, rec_l, nrec, need_pairs, need_lcc, ptr, accum)
+
+
+@njit(cache=True)
+def visible_sets(sat, st, vc, lk, counters):
+    """Pass 1 of the edge kernel for a cache of every visible pair (``terminals=None``), for sweep fusion.
+
+    With :func:`link_args` ``terminals`` >= the cache capacity and
+    ``min_visible=1`` the "service sets" are every visible station of each
+    satellite sorted by (range, station id), as :func:`visible_pairs`
+    lists them. Returns the number of satellites listed, or
+    :data:`STATUS_CANDIDATES_FULL`.
+    """
+    return _service_sets(sat, st, vc, lk, counters)
+
+
+@njit(cache=True)
+def _sets_from_visible(n_vis, st, vis, vc, lk):
+    # The service sets _service_sets would pick, from the sorted visible
+    # lists of visible_sets: the same stations in the same order with the
+    # same ranges and cos z (computed once, by the same expressions).
+    st_pack = st.pack
+    v_sat, v_off, v_id, v_rng, v_cz = vis.act_sat, vis.act_off, vis.sel_id, vis.sel_rng, vis.sel_cz
+    act_sat, act_off, sel_id, sel_rng, sel_cz = vc.act_sat, vc.act_off, vc.sel_id, vc.sel_rng, vc.sel_cz
+    top_key, top_id, top_pos = vc.top_key, vc.top_id, vc.top_pos
+    terminals = lk.terminals
+    hub_nearest = lk.hub_nearest
+    min_vis = lk.min_visible
+    n_act = 0
+    off = 0
+    for j in range(n_vis):
+        o = v_off[j]
+        nv = v_off[j + 1] - o
+        if nv < min_vis:
+            continue
+        if not hub_nearest:
+            m = min(nv, terminals)
+            for i in range(m):
+                top_pos[i] = o + i
+        else:
+            hub = v_id[o]
+            oh = 8 * hub
+            top_key[0] = -2.0
+            top_id[0] = hub
+            top_pos[0] = o
+            m = 1
+            for i in range(o + 1, o + nv):
+                gid = v_id[i]
+                og = 8 * gid
+                key = -(st_pack[oh + 3] * st_pack[og + 3] + st_pack[oh + 4] * st_pack[og + 4]
+                        + st_pack[oh + 5] * st_pack[og + 5])
+                if m == terminals and not (key < top_key[m - 1] - _TIE_EPS or (
+                        key <= top_key[m - 1] + _TIE_EPS and gid < top_id[m - 1])):
+                    continue
+                if m < terminals:
+                    m += 1
+                jj = m - 1
+                while jj > 1 and (key < top_key[jj - 1] - _TIE_EPS or (
+                        key <= top_key[jj - 1] + _TIE_EPS and gid < top_id[jj - 1])):
+                    top_key[jj] = top_key[jj - 1]
+                    top_id[jj] = top_id[jj - 1]
+                    top_pos[jj] = top_pos[jj - 1]
+                    jj -= 1
+                top_key[jj] = key
+                top_id[jj] = gid
+                top_pos[jj] = i
+        act_sat[n_act] = v_sat[j]
+        act_off[n_act] = off
+        for i in range(m):
+            p = top_pos[i]
+            sel_id[off + i] = v_id[p]
+            sel_rng[off + i] = v_rng[p]
+            sel_cz[off + i] = v_cz[p]
+        off += m
+        n_act += 1
+    act_off[n_act] = off
+    return n_act
+
+
+@njit(cache=True)
+def edges_from_visible(n_vis, st, vis, vc, lk, eb):
+    """One service variant's edges of an epoch from the shared visible lists (sweep fusion).
+
+    ``vis`` holds :func:`visible_sets` of the epoch (``n_vis`` satellites);
+    ``vc``, ``lk``, ``eb`` are the variant's own cache (its service sets and
+    MPC rings), link arguments and edge buffers. The edges equal
+    :func:`service_edges` of the same positions with that variant's
+    parameters; returns their number (in ``eb.out_*``).
+    """
+    counters = eb.counters
+    n_act = _sets_from_visible(n_vis, st, vis, vc, lk)
+    n_st = st.trig.shape[0]
+    _etas(vc.act_off[n_act], vc, lk)
+    if lk.policy != POLICY_BPC:
+        _mpc_rings(n_act, st, vc)
+    n = _pairs(n_act, n_st, vc, lk, eb)
+    _sort_edges(n, n_st, eb)
+    counters[C_EPOCHS] += 1
+    counters[C_EDGES] += n
+    return n

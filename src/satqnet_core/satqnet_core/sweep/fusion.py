@@ -1,0 +1,183 @@
+"""Sweep fusion: configurations that differ only in ``service.*`` and ``analysis.*`` share one pass.
+
+Such configurations have the same satellites, stations, link and epochs, so
+the positions, the visibility test and the sorted visible lists are the
+same for all of them. :func:`run_fused` computes those once per epoch (the
+visible pairs of every satellite, sorted by range and station id, as
+``LinkService.visible_pairs``), then derives each *service variant*'s
+service sets from them (:func:`satqnet_core.kernels.edges_from_visible`: the
+T nearest, or the hub and its T-1 nearest neighbours, exactly as the
+single-run kernel picks them), builds its edges, and feeds one window forest
+per configuration (analysis variants have their own windows and thresholds).
+Every summary is the one ``run_config`` gives for the configuration alone
+(tests/test_sweep_fusion.py).
+
+:func:`plan_groups` is the planner: it groups a sweep's points by
+:func:`fusion_key`; :func:`fused_cost` is what ``--dry-run`` reports.
+"""
+
+import copy
+import json
+import time
+
+import numpy as np
+
+__all__ = ["FUSED_KEYS", "fusion_key", "service_key", "plan_groups", "fused_cost", "run_fused"]
+
+# config sections whose values a fused pass may differ in
+FUSED_KEYS = ("service", "analysis")
+
+
+def fusion_key(cfg):
+    """The part of a resolved config a fused pass shares: everything but ``service`` and ``analysis``."""
+    return json.dumps({k: v for k, v in cfg.items() if k not in FUSED_KEYS}, sort_keys=True, default=str)
+
+
+def service_key(cfg):
+    """Configurations with the same key share one edge builder."""
+    return json.dumps(cfg["service"], sort_keys=True, default=str)
+
+
+def plan_groups(points, max_group=64):
+    """The points grouped for fused passes: same :func:`fusion_key`, first-seen order, at most ``max_group``."""
+    groups = {}
+    for p in points:
+        groups.setdefault(fusion_key(p.cfg), []).append(p)
+    out = []
+    for members in groups.values():
+        for i in range(0, len(members), max(1, int(max_group))):
+            out.append(members[i:i + max(1, int(max_group))])
+    return out
+
+
+def fused_cost(points, max_group=64):
+    """What ``--dry-run`` prints: passes, shared satellite-epochs, edge builders and forests."""
+    groups = plan_groups(points, max_group)
+    shared = sum(g[0].cost for g in groups)
+    builders = sum(len({service_key(p.cfg) for p in g}) for g in groups)
+    return {"passes": len(groups), "satellite_epochs": float(shared), "edge_builders": builders,
+            "forests": len(points), "separate_satellite_epochs": float(sum(p.cost for p in points))}
+
+
+class _Variant:
+    """One service variant's edge state (service sets, rings, hash table, outputs)."""
+
+    def __init__(self, scenario, n_sat, n_st, skin_rad):
+        from ..kernels import POLICY_BPC, POLICY_MPC, EdgeBuffers, VisibilityCache, link_args
+
+        policy = POLICY_MPC if scenario.policy == "mpc" else POLICY_BPC
+        t = int(scenario.terminals)
+        self.vc = VisibilityCache(n_sat, 4, skin_rad, t)
+        self.eb = EdgeBuffers(n_st, n_sat, policy, t)
+        self.lk = link_args(scenario.link, policy, t, scenario.hub_nearest)
+        self.args = (self.vc.args(), self.lk, self.eb.args())
+
+
+class _Member:
+    """One configuration's forest and series."""
+
+    def __init__(self, scenario, variant):
+        from ..engine import Connectivity, _ForestState
+        from ..kernels import TraceArgs
+
+        self.scenario = scenario
+        self.variant = variant
+        self.conn = Connectivity.from_scenario(scenario)
+        f = self.conn.forest
+        self.fs = _ForestState(f)
+        self.tr = TraceArgs(S=self.conn.S, E=self.conn.E, n_edges=self.conn.n_edges, inst_pairs=f.inst_pairs,
+                            inst_lcc=f.inst_lcc, win_pairs=f.win_pairs, win_lcc=f.win_lcc, accum=f.accum)
+
+
+def run_fused(cfgs, block_epochs=64):
+    """Run configurations that share their :func:`fusion_key` in one pass.
+
+    Parameters
+    ----------
+    cfgs : list of dict
+        Resolved configs, equal but for ``service`` and ``analysis``.
+    block_epochs : int
+        Epochs propagated per call.
+
+    Returns
+    -------
+    list of RunResult
+        In the order of ``cfgs``; each summary equal to ``run_config``'s
+        for that config alone. ``timing`` has run_config's keys; the shared
+        engine time is split evenly over the configurations.
+    """
+    from ..engine import LinkService, fast_orbit_matches, orbit_elements
+    from ..kernels import (
+        STATUS_CANDIDATES_FULL,
+        VisibilityCache,
+        edges_from_visible,
+        forest_block,
+        link_args,
+        propagate_ecef,
+        visible_sets,
+    )
+    from ..run import RunResult
+    from ..scenario import Scenario
+
+    if not cfgs:
+        return []
+    keys = {fusion_key(c) for c in cfgs}
+    if len(keys) != 1:
+        raise ValueError("run_fused: the configurations differ outside service.* and analysis.*")
+    t0 = time.perf_counter()
+    scenarios = [Scenario.from_config(copy.deepcopy(c)) for c in cfgs]
+    t_scn = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    base = scenarios[0]
+    link = LinkService.from_scenario(base)
+    st = link._st
+    st_t = st.args()
+    n_sat, n_st, K, step = base.n_satellites, st.n, base.n_epochs, float(base.step_s)
+    variants = {}
+    members = []
+    for scn, cfg in zip(scenarios, cfgs):
+        key = service_key(cfg)
+        if key not in variants:
+            variants[key] = _Variant(scn, n_sat, n_st, link.skin_rad)
+        members.append(_Member(scn, variants[key]))
+    vis = VisibilityCache(n_sat, link._cache.capacity, link.skin_rad, None)
+    orbit = orbit_elements(base)
+    fast = fast_orbit_matches(base, orbit)
+    counters = np.zeros(8, np.int64)
+    off = np.zeros(2, np.int64)
+    t_setup = time.perf_counter() - t1
+    block = max(1, int(block_epochs))
+    for k0 in range(0, K, block):
+        k1 = min(K, k0 + block)
+        pos = (propagate_ecef(orbit, base.times_rel_s(k0, k1)) if fast
+               else np.ascontiguousarray(base.satellite_ecef_m(k0, k1)))
+        for k in range(k0, k1):
+            while True:
+                vis_lk = link_args(base.link, 0, vis.capacity, False, min_visible=1)
+                n_vis = visible_sets(pos[k - k0], st_t, vis.args(), vis_lk, counters)
+                if n_vis >= 0:
+                    break
+                if n_vis != STATUS_CANDIDATES_FULL:
+                    raise RuntimeError(f"unexpected kernel status {n_vis}")
+                vis = vis.grown()
+            vis_t = vis.args()
+            for v in variants.values():
+                v.n = edges_from_visible(n_vis, st_t, vis_t, *v.args)
+            for m in members:
+                v = m.variant
+                off[1] = v.n
+                forest_block(k, k + 1, off, v.eb.out_a, v.eb.out_b, v.eb.out_r, m.fs.args, m.tr)
+        for m in members:
+            m.conn.forest.mark_filled(k1)
+    engine_s = (time.perf_counter() - t1 - t_setup) / len(members)
+    results = []
+    for m in members:
+        trace = m.conn.trace({"setup_s": t_setup / len(members), "engine_s": engine_s,
+                              "total_s": t_setup / len(members) + engine_s, "fast_orbit": 1.0 if fast else 0.0,
+                              "threads": 1.0})
+        r = RunResult.from_trace(m.scenario, trace)
+        r.timing = {**{k: float(v) for k, v in trace.timing.items()}, "scenario_s": t_scn / len(members),
+                    **r.timing}
+        r.timing["wall_s"] = r.timing["scenario_s"] + r.timing["total_s"] + r.timing["statistics_s"]
+        results.append(r)
+    return results

@@ -1,0 +1,62 @@
+"""Sweep fusion (sweep/fusion.py): one shared pass gives every configuration's own results."""
+
+import numpy as np
+import pytest
+
+from satqnet_core.config import load_config
+from satqnet_core.run import run_config
+from satqnet_core.sweep.fusion import fused_cost, fusion_key, plan_groups, run_fused
+
+BASE = ["time.horizon_s=90", "analysis.windows_s=[1,10,60]", "constellation.planes=24", "ground.land=none"]
+VARIANTS = [
+    [],
+    ["service.policy=bpc", "service.terminals=2"],
+    ["service.policy=mpc", "service.terminals=3"],
+    ["service.policy=mpc", "service.terminals=5", "service.neighborhood=hub_nearest"],
+    ["service.policy=bpc", "service.terminals=4", "service.neighborhood=hub_nearest"],
+    ["analysis.windows_s=[1,30]", "analysis.thresholds=[0.5,0.75]"],
+    ["service.terminals=6", "analysis.windows_s=[1,5,90]"],
+]
+TRACE_FIELDS = ("lcc_frac", "city_frac", "S", "E", "n_edges", "win_pairs", "win_lcc", "accum")
+
+
+def _no_timing(summary):
+    return {k: v for k, v in summary.items() if k != "timing"}
+
+
+@pytest.mark.parametrize("extra", [[], ["constellation.altitude_km=1400", "ground.d_eq_km=1500"]])
+def test_fused_pass_gives_each_configuration_its_own_run(extra):
+    cfgs = [load_config(overrides=BASE + extra + v) for v in VARIANTS]
+    assert len({fusion_key(c) for c in cfgs}) == 1
+    fused = run_fused(cfgs, block_epochs=16)
+    assert len(fused) == len(cfgs)
+    for cfg, got in zip(cfgs, fused):
+        alone = run_config(cfg, threads=1)
+        for name in TRACE_FIELDS:
+            np.testing.assert_array_equal(getattr(got.trace, name), getattr(alone.trace, name), err_msg=name)
+        assert _no_timing(got.summary) == _no_timing(alone.summary)
+        assert list(got.timing) == list(alone.timing)  # the same series columns
+
+
+def test_run_fused_refuses_configurations_that_differ_in_geometry():
+    cfgs = [load_config(overrides=BASE), load_config(overrides=BASE + ["constellation.planes=12"])]
+    with pytest.raises(ValueError, match="differ outside service"):
+        run_fused(cfgs)
+
+
+class _Point:
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.cost = 10.0
+
+
+def test_planner_groups_by_everything_but_service_and_analysis():
+    a = [load_config(overrides=BASE + v) for v in VARIANTS[:3]]
+    b = [load_config(overrides=BASE + ["constellation.planes=12"] + v) for v in VARIANTS[:2]]
+    points = [_Point(c) for c in (a[0], b[0], a[1], b[1], a[2])]
+    groups = plan_groups(points)
+    assert [[points.index(p) for p in g] for g in groups] == [[0, 2, 4], [1, 3]]
+    assert [len(g) for g in plan_groups(points, max_group=2)] == [2, 1, 2]
+    cost = fused_cost(points)
+    assert cost == {"passes": 2, "satellite_epochs": 20.0, "edge_builders": 5, "forests": 5,
+                    "separate_satellite_epochs": 50.0}
