@@ -132,7 +132,7 @@ def run_fused(cfgs, block_epochs=64):
     link = LinkService.from_scenario(base)
     st = link._st
     st_t = st.args()
-    n_sat, n_st, K, step = base.n_satellites, st.n, base.n_epochs, float(base.step_s)
+    n_sat, n_st, K = base.n_satellites, st.n, base.n_epochs
     variants = {}
     members = []
     for scn, cfg in zip(scenarios, cfgs):
