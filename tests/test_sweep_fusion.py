@@ -60,3 +60,40 @@ def test_planner_groups_by_everything_but_service_and_analysis():
     cost = fused_cost(points)
     assert cost == {"passes": 2, "satellite_epochs": 20.0, "edge_builders": 5, "forests": 5,
                     "separate_satellite_epochs": 50.0}
+
+
+def test_sweep_fuses_points_and_writes_the_separate_runs_parts(tmp_path, capsys):
+    import pandas as pd
+    import yaml
+
+    from satqnet_core import cli
+    from satqnet_core.sweep import ResultStore, expand_sweep, load_sweep, read_results, run_sweep
+    from satqnet_core.sweep import run_config as sweep_run_config
+
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump({"time": {"horizon_s": 60}, "constellation": {"planes": 12, "sats_per_plane": 20},
+                                    "ground": {"land": "none", "regions": [[30, 60, -10, 40]]},
+                                    "analysis": {"thresholds": [0.3, 0.9], "windows_s": [1, 10]}}))
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump({"name": "fuse", "base": str(base), "blocks": [
+        {"name": "svc", "axes": {"service.policy": ["bpc", "mpc"], "service.terminals": [2, 4],
+                                 "constellation.planes": [12, 16]}},
+        {"name": "win", "set": {"analysis.windows_s": [1, 30]}, "axes": {"service.terminals": [3]}}]}))
+    assert cli.main(["sweep", str(path), "--out", str(tmp_path / "dry"), "--dry-run"]) == 0
+    assert "fused: 2 passes" in capsys.readouterr().out
+    spec = load_sweep(path)
+    points = expand_sweep(spec)
+    fused_out, alone_out = tmp_path / "fused", tmp_path / "alone"
+    outcome = run_sweep(points, fused_out, spec=spec, workers=2, progress=False)
+    assert (outcome.done, outcome.failed) == (len(points), 0)
+    alone = ResultStore(alone_out)
+    alone.prepare()
+    for p in points:
+        alone.write_success(p, sweep_run_config(p.cfg))
+    a, b = read_results(fused_out), read_results(alone_out)
+    for table in ("series", "waits"):
+        assert list(a[table].columns) == list(b[table].columns)  # the same layout
+        cols = [c for c in a[table].columns if not c.startswith(("timing.", "traffic.cities_path"))]
+        keys = [c for c in ("config_hash", "criterion", "threshold", "window_s") if c in cols]
+        pd.testing.assert_frame_equal(a[table][cols].sort_values(keys).reset_index(drop=True),
+                                      b[table][cols].sort_values(keys).reset_index(drop=True))

@@ -51,6 +51,11 @@ def cmd_sweep(args):
     sat_epochs = sum(p.cost for p in points)
     print(f"sweep {spec.name}: {len(points)} configurations ({per_block}); "
           f"{cached} already in {out}; {sat_epochs:.3g} satellite-epochs in all")
+    from ..sweep.fusion import fused_cost
+
+    fc = fused_cost(points)
+    print(f"fused: {fc['passes']} passes over {fc['satellite_epochs']:.3g} satellite-epochs (propagation and "
+          f"visibility shared), {fc['edge_builders']} edge builders, {fc['forests']} window forests")
     if args.dry_run:
         return 0
     outcome = run_sweep(points, out, spec=spec, workers=args.workers, dask=args.dask,

@@ -22,7 +22,8 @@ import time
 
 import numpy as np
 
-__all__ = ["FUSED_KEYS", "fusion_key", "service_key", "plan_groups", "fused_cost", "run_fused"]
+__all__ = ["FUSED_KEYS", "fusion_key", "service_key", "plan_groups", "fused_cost", "run_fused", "fused_task",
+           "FusedGroup"]
 
 # config sections whose values a fused pass may differ in
 FUSED_KEYS = ("service", "analysis")
@@ -57,6 +58,44 @@ def fused_cost(points, max_group=64):
     builders = sum(len({service_key(p.cfg) for p in g}) for g in groups)
     return {"passes": len(groups), "satellite_epochs": float(shared), "edge_builders": builders,
             "forests": len(points), "separate_satellite_epochs": float(sum(p.cost for p in points))}
+
+
+class FusedGroup:
+    """A group of :func:`plan_groups` as the backends take a point: ``cfg`` is the list of configs.
+
+    ``config_hash`` (a task name) and ``cost`` (a priority) cover the group.
+    """
+
+    def __init__(self, points):
+        self.points = list(points)
+        self.cfg = [p.cfg for p in self.points]
+        n = len(self.points)
+        self.config_hash = self.points[0].config_hash + (f"-fused{n}" if n > 1 else "")
+        self.cost = sum(p.cost for p in self.points)
+
+    def results(self, result):
+        """One result per point: a backend's ``{"error": ...}`` for a lost task counts for each."""
+        return result if isinstance(result, list) else [result] * len(self.points)
+
+
+def fused_task(cfgs, cities_bytes):
+    """Worker entry point of a group from :func:`plan_groups`: one result dict per config, never raises.
+
+    One config runs as ``runner._task`` does; several run in one
+    :func:`run_fused` pass, each one alone (``runner._task``) if that pass fails.
+    """
+    from . import runner
+
+    if len(cfgs) == 1:
+        return [runner._task(cfgs[0], cities_bytes)]
+    try:
+        cfgs = copy.deepcopy(cfgs)
+        if cities_bytes is not None:
+            for cfg in cfgs:
+                cfg["traffic"]["cities_path"] = runner._local_cities_path(cfg, cities_bytes)
+        return [{"summary": r.summary, "timing": r.timing} for r in run_fused(cfgs)]
+    except Exception:  # each config then runs alone and records its own error
+        return [runner._task(cfg, cities_bytes) for cfg in cfgs]
 
 
 class _Variant:

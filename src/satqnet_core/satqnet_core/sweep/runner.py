@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .backends import DaskBackend, LocalBackend
+from .fusion import FusedGroup, fused_task, plan_groups
 from .store import ResultStore
 
 __all__ = ["run_config", "run_sweep", "SweepOutcome"]
@@ -178,32 +179,33 @@ def run_sweep(points, out_dir, spec=None, workers=None, dask=None, retry_failed=
                    dynamic_ncols=True, file=sys.stderr, mininterval=0.5)
     cancel = False
     try:
-        queue = iter(todo)
+        queue = iter(sorted((FusedGroup(g) for g in plan_groups(todo)), key=lambda g: g.cost, reverse=True))
         pending = {}
 
         def fill():
             limit = backend.window or len(todo)
             while len(pending) < limit:
-                p = next(queue, None)
-                if p is None:
+                g = next(queue, None)
+                if g is None:
                     return
-                pending[backend.submit(_task, p, cities[p.cfg["traffic"]["cities_path"]])] = p
+                pending[backend.submit(fused_task, g, cities[g.points[0].cfg["traffic"]["cities_path"]])] = g
 
         fill()
         while pending:
             for fut, result in backend.completed(pending):
-                point = pending.pop(fut)
-                if "error" in result:
-                    store.write_error(point, result["error"])
-                    outcome.failed += 1
-                    outcome.failed_hashes.append(point.config_hash)
-                else:
-                    store.write_success(point, result)
-                    outcome.done += 1
-                if bar is not None:
-                    bar.update(1)
-                    if outcome.failed:
-                        bar.set_postfix(failed=outcome.failed, refresh=False)
+                group = pending.pop(fut)
+                for point, result in zip(group.points, group.results(result)):
+                    if "error" in result:
+                        store.write_error(point, result["error"])
+                        outcome.failed += 1
+                        outcome.failed_hashes.append(point.config_hash)
+                    else:
+                        store.write_success(point, result)
+                        outcome.done += 1
+                    if bar is not None:
+                        bar.update(1)
+                        if outcome.failed:
+                            bar.set_postfix(failed=outcome.failed, refresh=False)
             fill()
     except KeyboardInterrupt:
         # Finished parts are already on disk; report the partial counts.
