@@ -84,8 +84,8 @@ __all__ = [
     "edges_block",
     "forest_block",
     "STATUS_EDGES_FULL",
-    "visible_sets",
-    "edges_from_visible",
+    "visible_block",
+    "variant_edges_block",
 ]
 
 POLICY_BPC = 0
@@ -1488,25 +1488,59 @@ def forest_block(k0, k1, e_off, e_a, e_b, e_r, fs, tr):
 
 
 @njit(cache=True)
-def visible_sets(sat, st, vc, lk, counters):
-    """Pass 1 of the edge kernel for a cache of every visible pair (``terminals=None``), for sweep fusion.
+def visible_block(k0, k1, step_s, use_orbit, orbit, pos, pos_block, st, vc, lk, counters,
+                  b_act, b_sat, b_off, b_id, b_rng, b_cz):
+    """Every visible pair of epochs k0..k1-1, sorted per satellite, into one block's arrays (sweep fusion).
 
-    With :func:`link_args` ``terminals`` >= the cache capacity and
-    ``min_visible=1`` the "service sets" are every visible station of each
-    satellite sorted by (range, station id), as :func:`visible_pairs`
-    lists them. Returns the number of satellites listed, or
-    :data:`STATUS_CANDIDATES_FULL`.
+    Pass 1 of the edge kernel on a cache built with ``terminals=None`` and
+    :func:`link_args` ``terminals`` >= its capacity, ``min_visible=1``: for
+    each satellite every visible station sorted by (range, station id),
+    as :func:`visible_pairs` lists them. Epoch ``k0 + i`` has the listed
+    satellites ``b_act[i]:b_act[i + 1]``; listed satellite j is ``b_sat[j]``
+    with stations ``b_off[j]:b_off[j + 1]`` of ``b_id`` (ids), ``b_rng``
+    (ranges, m) and ``b_cz`` (cos z). ``b_act[0]`` and ``b_off[b_act[0]]``
+    are set by the caller (0 for a fresh block; kept when resuming).
+
+    Returns
+    -------
+    k, status : int
+        ``(k1, 0)``, or the first epoch not done and
+        :data:`STATUS_CANDIDATES_FULL` / :data:`STATUS_EDGES_FULL` (grow
+        the cache / the block arrays and resume at k).
     """
-    return _service_sets(sat, st, vc, lk, counters)
+    act_sat, act_off, sel_id, sel_rng, sel_cz = vc.act_sat, vc.act_off, vc.sel_id, vc.sel_rng, vc.sel_cz
+    cap_act = b_sat.shape[0]
+    cap_sel = b_id.shape[0]
+    for k in range(k0, k1):
+        if use_orbit:
+            _propagate_epoch(k * step_s, orbit, pos)
+            n = _service_sets(pos, st, vc, lk, counters)
+        else:
+            n = _service_sets(pos_block[k - k0], st, vc, lk, counters)
+        if n < 0:
+            return k, n
+        a0 = b_act[k - k0]
+        o0 = b_off[a0]
+        m = act_off[n]
+        if a0 + n + 1 > cap_act or o0 + m > cap_sel:
+            return k, STATUS_EDGES_FULL
+        for j in range(n):
+            b_sat[a0 + j] = act_sat[j]
+            b_off[a0 + j + 1] = o0 + act_off[j + 1]
+        for i in range(m):
+            b_id[o0 + i] = sel_id[i]
+            b_rng[o0 + i] = sel_rng[i]
+            b_cz[o0 + i] = sel_cz[i]
+        b_act[k - k0 + 1] = a0 + n
+    return k1, 0
 
 
 @njit(cache=True)
-def _sets_from_visible(n_vis, st, vis, vc, lk):
+def _sets_from_visible(j0, j1, st, b_sat, b_off, b_id, b_rng, b_cz, vc, lk):
     # The service sets _service_sets would pick, from the sorted visible
-    # lists of visible_sets: the same stations in the same order with the
-    # same ranges and cos z (computed once, by the same expressions).
+    # lists of visible_block (listed satellites j0..j1-1): the same stations
+    # in the same order with the same ranges and cos z.
     st_pack = st.pack
-    v_sat, v_off, v_id, v_rng, v_cz = vis.act_sat, vis.act_off, vis.sel_id, vis.sel_rng, vis.sel_cz
     act_sat, act_off, sel_id, sel_rng, sel_cz = vc.act_sat, vc.act_off, vc.sel_id, vc.sel_rng, vc.sel_cz
     top_key, top_id, top_pos = vc.top_key, vc.top_id, vc.top_pos
     terminals = lk.terminals
@@ -1514,9 +1548,9 @@ def _sets_from_visible(n_vis, st, vis, vc, lk):
     min_vis = lk.min_visible
     n_act = 0
     off = 0
-    for j in range(n_vis):
-        o = v_off[j]
-        nv = v_off[j + 1] - o
+    for j in range(j0, j1):
+        o = b_off[j]
+        nv = b_off[j + 1] - o
         if nv < min_vis:
             continue
         if not hub_nearest:
@@ -1524,14 +1558,14 @@ def _sets_from_visible(n_vis, st, vis, vc, lk):
             for i in range(m):
                 top_pos[i] = o + i
         else:
-            hub = v_id[o]
+            hub = b_id[o]
             oh = 8 * hub
             top_key[0] = -2.0
             top_id[0] = hub
             top_pos[0] = o
             m = 1
             for i in range(o + 1, o + nv):
-                gid = v_id[i]
+                gid = b_id[i]
                 og = 8 * gid
                 key = -(st_pack[oh + 3] * st_pack[og + 3] + st_pack[oh + 4] * st_pack[og + 4]
                         + st_pack[oh + 5] * st_pack[og + 5])
@@ -1550,13 +1584,13 @@ def _sets_from_visible(n_vis, st, vis, vc, lk):
                 top_key[jj] = key
                 top_id[jj] = gid
                 top_pos[jj] = i
-        act_sat[n_act] = v_sat[j]
+        act_sat[n_act] = b_sat[j]
         act_off[n_act] = off
         for i in range(m):
             p = top_pos[i]
-            sel_id[off + i] = v_id[p]
-            sel_rng[off + i] = v_rng[p]
-            sel_cz[off + i] = v_cz[p]
+            sel_id[off + i] = b_id[p]
+            sel_rng[off + i] = b_rng[p]
+            sel_cz[off + i] = b_cz[p]
         off += m
         n_act += 1
     act_off[n_act] = off
@@ -1564,23 +1598,38 @@ def _sets_from_visible(n_vis, st, vis, vc, lk):
 
 
 @njit(cache=True)
-def edges_from_visible(n_vis, st, vis, vc, lk, eb):
-    """One service variant's edges of an epoch from the shared visible lists (sweep fusion).
+def variant_edges_block(k0, k1, st, b_act, b_sat, b_off, b_id, b_rng, b_cz, vc, lk, eb, e_off, e_a, e_b, e_r):
+    """One service variant's edges of epochs k0..k1-1 from :func:`visible_block`'s lists (sweep fusion).
 
-    ``vis`` holds :func:`visible_sets` of the epoch (``n_vis`` satellites);
-    ``vc``, ``lk``, ``eb`` are the variant's own cache (its service sets and
-    MPC rings), link arguments and edge buffers. The edges equal
-    :func:`service_edges` of the same positions with that variant's
-    parameters; returns their number (in ``eb.out_*``).
+    ``vc``, ``lk``, ``eb`` are the variant's own cache (service sets, MPC
+    rings), link arguments and edge buffers; the edges of each epoch equal
+    :func:`service_edges` of its positions with the variant's parameters.
+    Output as :func:`edges_block` (``e_off[0]`` set by the caller).
+
+    Returns
+    -------
+    k, status : int
+        ``(k1, 0)``, or the first epoch not done and :data:`STATUS_EDGES_FULL`.
     """
     counters = eb.counters
-    n_act = _sets_from_visible(n_vis, st, vis, vc, lk)
+    out_a, out_b, out_r = eb.out_a, eb.out_b, eb.out_r
     n_st = st.trig.shape[0]
-    _etas(vc.act_off[n_act], vc, lk)
-    if lk.policy != POLICY_BPC:
-        _mpc_rings(n_act, st, vc)
-    n = _pairs(n_act, n_st, vc, lk, eb)
-    _sort_edges(n, n_st, eb)
-    counters[C_EPOCHS] += 1
-    counters[C_EDGES] += n
-    return n
+    cap = e_a.shape[0]
+    for k in range(k0, k1):
+        n_act = _sets_from_visible(b_act[k - k0], b_act[k - k0 + 1], st, b_sat, b_off, b_id, b_rng, b_cz, vc, lk)
+        _etas(vc.act_off[n_act], vc, lk)
+        if lk.policy != POLICY_BPC:
+            _mpc_rings(n_act, st, vc)
+        n = _pairs(n_act, n_st, vc, lk, eb)
+        _sort_edges(n, n_st, eb)
+        o = e_off[k - k0]
+        if o + n > cap:
+            return k, STATUS_EDGES_FULL
+        counters[C_EPOCHS] += 1
+        counters[C_EDGES] += n
+        for i in range(n):
+            e_a[o + i] = out_a[i]
+            e_b[o + i] = out_b[i]
+            e_r[o + i] = out_r[i]
+        e_off[k - k0 + 1] = o + n
+    return k1, 0

@@ -4,8 +4,9 @@ Such configurations have the same satellites, stations, link and epochs, so
 the positions, the visibility test and the sorted visible lists are the
 same for all of them. :func:`run_fused` computes those once per epoch (the
 visible pairs of every satellite, sorted by range and station id, as
-``LinkService.visible_pairs``), then derives each *service variant*'s
-service sets from them (:func:`satqnet_core.kernels.edges_from_visible`: the
+``LinkService.visible_pairs``; :func:`satqnet_core.kernels.visible_block`),
+then derives each *service variant*'s service sets from them
+(:func:`satqnet_core.kernels.variant_edges_block`: the
 T nearest, or the hub and its T-1 nearest neighbours, exactly as the
 single-run kernel picks them), builds its edges, and feeds one window forest
 per configuration (analysis variants have their own windows and thresholds).
@@ -98,10 +99,27 @@ def fused_task(cfgs, cities_bytes):
         return [runner._task(cfg, cities_bytes) for cfg in cfgs]
 
 
-class _Variant:
-    """One service variant's edge state (service sets, rings, hash table, outputs)."""
+class _Block:
+    """Growable CSR arrays of one block (``grow`` keeps what they hold)."""
 
-    def __init__(self, scenario, n_sat, n_st, skin_rad):
+    def __init__(self, n_epochs, **sizes_dtypes):
+        self.off = np.zeros(n_epochs + 1, np.int64)
+        self._spec = sizes_dtypes
+        for name, (size, dtype) in sizes_dtypes.items():
+            setattr(self, name, np.zeros(size, dtype))
+
+    def grow(self, *names):
+        for name in names:
+            old = getattr(self, name)
+            new = np.zeros(2 * old.shape[0], old.dtype)
+            new[:old.shape[0]] = old
+            setattr(self, name, new)
+
+
+class _Variant:
+    """One service variant's edge state (service sets, rings, hash table) and its block of edges."""
+
+    def __init__(self, scenario, n_sat, n_st, skin_rad, block_epochs):
         from ..kernels import POLICY_BPC, POLICY_MPC, EdgeBuffers, VisibilityCache, link_args
 
         policy = POLICY_MPC if scenario.policy == "mpc" else POLICY_BPC
@@ -110,6 +128,8 @@ class _Variant:
         self.eb = EdgeBuffers(n_st, n_sat, policy, t)
         self.lk = link_args(scenario.link, policy, t, scenario.hub_nearest)
         self.args = (self.vc.args(), self.lk, self.eb.args())
+        cap = block_epochs * max(64, 4 * n_st)
+        self.edges = _Block(block_epochs, a=(cap, np.int32), b=(cap, np.int32), r=(cap, np.float64))
 
 
 class _Member:
@@ -136,7 +156,7 @@ def run_fused(cfgs, block_epochs=64):
     cfgs : list of dict
         Resolved configs, equal but for ``service`` and ``analysis``.
     block_epochs : int
-        Epochs propagated per call.
+        Epochs per kernel call (the visible lists of a block are held for all variants).
 
     Returns
     -------
@@ -148,12 +168,12 @@ def run_fused(cfgs, block_epochs=64):
     from ..engine import LinkService, fast_orbit_matches, orbit_elements
     from ..kernels import (
         STATUS_CANDIDATES_FULL,
+        STATUS_EDGES_FULL,
         VisibilityCache,
-        edges_from_visible,
         forest_block,
         link_args,
-        propagate_ecef,
-        visible_sets,
+        variant_edges_block,
+        visible_block,
     )
     from ..run import RunResult
     from ..scenario import Scenario
@@ -177,36 +197,51 @@ def run_fused(cfgs, block_epochs=64):
     for scn, cfg in zip(scenarios, cfgs):
         key = service_key(cfg)
         if key not in variants:
-            variants[key] = _Variant(scn, n_sat, n_st, link.skin_rad)
+            variants[key] = _Variant(scn, n_sat, n_st, link.skin_rad, max(1, int(block_epochs)))
         members.append(_Member(scn, variants[key]))
+    block = max(1, int(block_epochs))
     vis = VisibilityCache(n_sat, link._cache.capacity, link.skin_rad, None)
     orbit = orbit_elements(base)
+    orbit_t = orbit.args()
     fast = fast_orbit_matches(base, orbit)
     counters = np.zeros(8, np.int64)
-    off = np.zeros(2, np.int64)
+    pos = np.zeros((n_sat, 3))
+    no_block = np.zeros((0, n_sat, 3))
+    cap = block * max(64, 2 * n_sat)
+    seen = _Block(block, sat=(cap, np.int32), id=(8 * cap, np.int32), rng=(8 * cap, np.float64),
+                  cz=(8 * cap, np.float64), sel_off=(cap + 1, np.int64))
+    step = float(base.step_s)
     t_setup = time.perf_counter() - t1
-    block = max(1, int(block_epochs))
     for k0 in range(0, K, block):
         k1 = min(K, k0 + block)
-        pos = (propagate_ecef(orbit, base.times_rel_s(k0, k1)) if fast
-               else np.ascontiguousarray(base.satellite_ecef_m(k0, k1)))
-        for k in range(k0, k1):
-            while True:
-                vis_lk = link_args(base.link, 0, vis.capacity, False, min_visible=1)
-                n_vis = visible_sets(pos[k - k0], st_t, vis.args(), vis_lk, counters)
-                if n_vis >= 0:
-                    break
-                if n_vis != STATUS_CANDIDATES_FULL:
-                    raise RuntimeError(f"unexpected kernel status {n_vis}")
+        pos_block = no_block if fast else np.ascontiguousarray(base.satellite_ecef_m(k0, k1))
+        # every visible pair of the block, once for all variants
+        seen.off[0] = 0
+        seen.sel_off[0] = 0
+        k = k0
+        while k < k1:
+            vis_lk = link_args(base.link, 0, vis.capacity, False, min_visible=1)
+            given = no_block if fast else pos_block[k - k0:]
+            k, status = visible_block(k, k1, step, fast, orbit_t, pos, given, st_t, vis.args(), vis_lk, counters,
+                                      seen.off[k - k0:], seen.sat, seen.sel_off, seen.id, seen.rng, seen.cz)
+            if status == STATUS_EDGES_FULL:
+                seen.grow("sat", "sel_off", "id", "rng", "cz")
+            elif status == STATUS_CANDIDATES_FULL:
                 vis = vis.grown()
-            vis_t = vis.args()
-            for v in variants.values():
-                v.n = edges_from_visible(n_vis, st_t, vis_t, *v.args)
-            for m in members:
-                v = m.variant
-                off[1] = v.n
-                forest_block(k, k + 1, off, v.eb.out_a, v.eb.out_b, v.eb.out_r, m.fs.args, m.tr)
+            elif status:
+                raise RuntimeError(f"unexpected kernel status {status}")
+        for v in variants.values():
+            e = v.edges
+            e.off[0] = 0
+            k = k0
+            while k < k1:
+                k, status = variant_edges_block(k, k1, st_t, seen.off[k - k0:], seen.sat, seen.sel_off, seen.id,
+                                                seen.rng, seen.cz, *v.args, e.off[k - k0:], e.a, e.b, e.r)
+                if status:
+                    e.grow("a", "b", "r")
         for m in members:
+            e = m.variant.edges
+            forest_block(k0, k1, e.off, e.a, e.b, e.r, m.fs.args, m.tr)
             m.conn.forest.mark_filled(k1)
     engine_s = (time.perf_counter() - t1 - t_setup) / len(members)
     results = []
