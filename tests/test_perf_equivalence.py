@@ -323,3 +323,11 @@ def test_bench_functions_run_on_tiny_cases(tmp_path):
     png = tmp_path / "scaling.png"
     bench.plot_scaling(rows, png)
     assert png.stat().st_size > 0
+
+
+def test_threaded_edge_arrays_grow_from_any_size(small_scenario, monkeypatch):
+    from satqnet_core import engine
+
+    init = engine._EdgeChunk.__init__
+    monkeypatch.setattr(engine._EdgeChunk, "__init__", lambda self, n, capacity: init(self, n, 8))
+    assert_traces_equal(run_trace(small_scenario, threads=2, block_epochs=9), per_epoch_trace(small_scenario))

@@ -97,3 +97,17 @@ def test_sweep_fuses_points_and_writes_the_separate_runs_parts(tmp_path, capsys)
         keys = [c for c in ("config_hash", "criterion", "threshold", "window_s") if c in cols]
         pd.testing.assert_frame_equal(a[table][cols].sort_values(keys).reset_index(drop=True),
                                       b[table][cols].sort_values(keys).reset_index(drop=True))
+
+
+def test_fused_block_arrays_grow_from_any_size(monkeypatch):
+    from satqnet_core.sweep import fusion
+
+    init = fusion._Block.__init__
+
+    def tiny(self, n_epochs, **sizes_dtypes):
+        init(self, n_epochs, **{k: (3, dt) for k, (_, dt) in sizes_dtypes.items()})
+
+    monkeypatch.setattr(fusion._Block, "__init__", tiny)
+    cfgs = [load_config(overrides=BASE + ["time.horizon_s=20", "analysis.windows_s=[1,10]"] + v) for v in VARIANTS[:4]]
+    for cfg, got in zip(cfgs, run_fused(cfgs, block_epochs=7)):
+        assert _no_timing(got.summary) == _no_timing(run_config(cfg, threads=1).summary)
