@@ -317,6 +317,8 @@ def test_bench_functions_run_on_tiny_cases(tmp_path):
     thr = bench.thread_scaling(load_config(overrides=SMALL), (1, 2, 3), n_epochs=40, repeats=1)
     assert thr["identical"] is True and thr["n_epochs"] == 40
     assert set(thr["ratio_vs_1"]) == {"1", "2", "3"} and thr["ratio_vs_1"]["1"] == 1.0
+    fus = bench.fusion_benchmark(load_config(overrides=SMALL), n_epochs=20)
+    assert fus["identical"] is True and fus["n_configs"] == 6 and fus["fused"]["cpu_s"] > 0
     out = tmp_path / "results.json"
     bench.write_results(out, {"scaling": rows})
     assert "scaling" in bench.read_results(out)

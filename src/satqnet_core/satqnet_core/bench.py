@@ -55,6 +55,8 @@ __all__ = [
     "run_target",
     "THREAD_RATIO_TARGET",
     "thread_scaling",
+    "FUSION_VARIANTS",
+    "fusion_benchmark",
     "reference_comparison",
     "visibility_benchmark",
     "window_benchmark",
@@ -74,6 +76,9 @@ VISIBILITY_SPEEDUP_TARGET = 1.0e4
 # "no more than": the longest window may cost this much more than the 10 s one (timing noise)
 WINDOW_COST_TOLERANCE = 1.10
 THREAD_RATIO_TARGET = 1.8  # engine wall time, 1 thread / 2 threads, same run (issue 13)
+# the paper's service family on one geometry: BPC T = 2, MPC T = 3..7
+FUSION_VARIANTS = (("service.policy=bpc", "service.terminals=2"),) + tuple(
+    ("service.policy=mpc", f"service.terminals={t}") for t in range(3, 8))
 SCALING_N_SATS = (500, 1000, 2500, 5000, 10000, 21600)
 SCALING_N_STATIONS = (300, 1000, 3000, 5000)
 PAPER_MAX_OVERRIDES = ("constellation.planes=360", "constellation.sats_per_plane=60",
@@ -193,6 +198,46 @@ def thread_scaling(cfg, threads=(1, 2), n_epochs=None, repeats=2):
             "runs": {str(n): best[n] for n in threads},
             "ratio_vs_1": {str(n): one / best[n]["wall_s"] for n in threads},
             "identical": bool(identical), "load_average_start": load0,
+            "load_average_end": [round(x, 2) for x in os.getloadavg()]}
+
+
+def fusion_benchmark(cfg, variants=FUSION_VARIANTS, n_epochs=None):
+    """Sweep fusion against separate runs (the previous path), same process, same configs (issue 13).
+
+    The configs are ``cfg`` with each variant's overrides; separately each
+    goes through ``run_config`` on one thread, fused they share one
+    :func:`~satqnet_core.sweep.fusion.run_fused` pass.
+
+    Returns
+    -------
+    dict
+        ``separate`` and ``fused``: ``wall_s`` and ``cpu_s``; ``cpu_ratio``
+        and ``wall_ratio`` (separate / fused); ``identical``: every summary
+        (timing aside) equal; the load averages.
+    """
+    from .run import run_config
+    from .sweep.fusion import run_fused
+
+    base = _shorter(cfg, n_epochs) if n_epochs else cfg
+    cfgs = [override_config(base, list(v)) for v in variants]
+    run_fused([_shorter(c, 4) for c in cfgs[:2]])  # kernels loaded
+    load0 = [round(x, 2) for x in os.getloadavg()]
+    gc.collect()
+    c0, w0 = time.process_time(), time.perf_counter()
+    alone = [run_config(c, threads=1) for c in cfgs]
+    sep = {"wall_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0}
+    gc.collect()
+    c0, w0 = time.process_time(), time.perf_counter()
+    fused = run_fused(cfgs)
+    fus = {"wall_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0}
+
+    def model(summary):
+        return {k: v for k, v in summary.items() if k != "timing"}
+
+    same = all(model(a.summary) == model(b.summary) for a, b in zip(alone, fused))
+    return {"n_configs": len(cfgs), "n_epochs": alone[0].scenario.n_epochs, "variants": [list(v) for v in variants],
+            "separate": sep, "fused": fus, "cpu_ratio": sep["cpu_s"] / fus["cpu_s"],
+            "wall_ratio": sep["wall_s"] / fus["wall_s"], "identical": bool(same), "load_average_start": load0,
             "load_average_end": [round(x, 2) for x in os.getloadavg()]}
 
 

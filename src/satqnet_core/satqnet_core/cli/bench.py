@@ -1,4 +1,4 @@
-"""``satqnet bench [engine|threads|visibility|scaling|all]``: the performance targets.
+"""``satqnet bench [engine|threads|fusion|visibility|scaling|all]``: the performance targets.
 
 Each target is one function in :data:`TARGETS` that takes the resolved
 config and the parsed arguments and returns ``(section, rows)``: a dict for
@@ -141,9 +141,24 @@ def target_threads(cfg, args):
     return {"threads": res}, [row]
 
 
+def target_fusion(cfg, args):
+    """Issue 13: the paper's six service variants of one geometry, fused against separate runs."""
+    n = 600 if args.quick else 3600
+    _say(f"sweep fusion: BPC T=2, MPC T=3..7 on the config's geometry ({n} epochs), separate vs fused")
+    res = bench.fusion_benchmark(cfg, n_epochs=n)
+    for k in ("separate", "fused"):
+        _say(f"  {k}: wall {_fmt_s(res[k]['wall_s'])}, CPU {_fmt_s(res[k]['cpu_s'])}")
+    _say(f"  CPU x{res['cpu_ratio']:.2f}, wall x{res['wall_ratio']:.2f}; identical summaries: {res['identical']}")
+    row = bench.target_row("sweep fusion, 6 service variants: CPU separate / fused", res["cpu_ratio"], 1.0, "x",
+                           res["cpu_ratio"] > 1.0 and res["identical"], "same-run ratio; no issue target",
+                           at_least=True)
+    return {"fusion": res}, [row]
+
+
 TARGETS = {
     "engine": target_engine,
     "threads": target_threads,
+    "fusion": target_fusion,
     "visibility": target_visibility,
     "scaling": target_scaling,
 }
@@ -157,7 +172,7 @@ def cmd_bench(args):
     names = list(TARGETS) if args.target == "all" else [args.target]
     info = bench.machine_info()
     _say(f"satqnet bench {' '.join(names)}{' --quick' if args.quick else ''}: {info['cpu_count']} CPUs, "
-         f"load average {info['load_average']} (one core used; timings are wall clock)")
+         f"load average {info['load_average']} (one core used but by `threads`; timings are wall clock)")
     t0 = time.perf_counter()
     _say(f"kernels loaded in {bench.warm_up():.1f} s")
     sections = {}
