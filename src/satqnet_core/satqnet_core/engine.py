@@ -9,8 +9,11 @@ the same code:
   and keeps the instantaneous series and the window forest;
 - :func:`run_trace` is the batch engine: one call of the fused kernel
   ``kernels.run_block`` per block of epochs (propagation, edges and window
-  forest without Python per epoch), bit-identical to the three seams above
-  run one epoch at a time (tests/test_perf_equivalence.py).
+  forest without Python per epoch), or with ``threads`` > 1 the edges of a
+  block on worker threads (``kernels.edges_block``, one contiguous chunk of
+  epochs each) while this thread runs the previous block's forest
+  (``kernels.forest_block``); bit-identical to the three seams above run one
+  epoch at a time, for any thread count (tests/test_perf_equivalence.py).
 """
 
 import math

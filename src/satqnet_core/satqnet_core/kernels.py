@@ -37,7 +37,12 @@ arrays passed, 5x with the bundles); helpers over scalars (``_visible``,
 ``_pseudo_bearing_key``) cost nothing.
 
 :func:`run_block` fuses all of it over a block of epochs (one call, no Python
-per epoch); :func:`service_edges` and :func:`forest_step` are the per-epoch
+per epoch); :func:`edges_block` and :func:`forest_block` are its two halves
+for the threaded engine (edges of a chunk of epochs on a worker thread,
+the forest in epoch order; both without the GIL); :func:`visible_block` and
+:func:`variant_edges_block` split pass 1 from the rest for sweep fusion
+(the sorted visible lists once, the edges of each service variant from
+them); :func:`service_edges` and :func:`forest_step` are the per-epoch
 entry points of the ROS nodes. Both paths run the same compiled functions on
 the same state, so they give bit-identical results; the state (candidate
 lists, cached rings, buffer sizes) only ever changes the speed.
