@@ -48,6 +48,7 @@ class _Point:
     def __init__(self, cfg):
         self.cfg = cfg
         self.cost = 10.0
+        self.config_hash = "h"
 
 
 def test_planner_groups_by_everything_but_service_and_analysis():
@@ -111,3 +112,19 @@ def test_fused_block_arrays_grow_from_any_size(monkeypatch):
     cfgs = [load_config(overrides=BASE + ["time.horizon_s=20", "analysis.windows_s=[1,10]"] + v) for v in VARIANTS[:4]]
     for cfg, got in zip(cfgs, run_fused(cfgs, block_epochs=7)):
         assert _no_timing(got.summary) == _no_timing(run_config(cfg, threads=1).summary)
+
+
+def test_fused_task_uses_the_groups_threads_and_falls_back_to_single_runs(monkeypatch):
+    from satqnet_core.sweep.fusion import FusedGroup, fused_task
+
+    monkeypatch.setenv("SATQNET_THREADS", "1")  # restored after the test
+    short = BASE + ["time.horizon_s=10", "analysis.windows_s=[1,10]"]
+    cfg = load_config(overrides=short)
+    assert FusedGroup([_Point(cfg)], 3).cfg == {"configs": [cfg], "threads": 3}
+    (one,) = fused_task({"configs": [cfg], "threads": 3}, None)
+    assert one["timing"]["threads"] == 3.0
+    # a group that cannot fuse (different geometry): each config alone, none lost
+    other = load_config(overrides=short + ["constellation.planes=12"])
+    got = fused_task({"configs": [cfg, other], "threads": 1}, None)
+    assert [_no_timing(g["summary"]) for g in got] == [_no_timing(run_config(c, threads=1).summary)
+                                                       for c in (cfg, other)]

@@ -62,14 +62,16 @@ def fused_cost(points, max_group=64):
 
 
 class FusedGroup:
-    """A group of :func:`plan_groups` as the backends take a point: ``cfg`` is the list of configs.
+    """A group of :func:`plan_groups` as the backends take a point.
 
+    ``cfg`` is what :func:`fused_task` gets: the configs and the engine
+    threads of the worker (None: its ``SATQNET_THREADS`` or every core);
     ``config_hash`` (a task name) and ``cost`` (a priority) cover the group.
     """
 
-    def __init__(self, points):
+    def __init__(self, points, threads=None):
         self.points = list(points)
-        self.cfg = [p.cfg for p in self.points]
+        self.cfg = {"configs": [p.cfg for p in self.points], "threads": threads}
         n = len(self.points)
         self.config_hash = self.points[0].config_hash + (f"-fused{n}" if n > 1 else "")
         self.cost = sum(p.cost for p in self.points)
@@ -79,13 +81,20 @@ class FusedGroup:
         return result if isinstance(result, list) else [result] * len(self.points)
 
 
-def fused_task(cfgs, cities_bytes):
-    """Worker entry point of a group from :func:`plan_groups`: one result dict per config, never raises.
+def fused_task(group_cfg, cities_bytes):
+    """Worker entry point of a :class:`FusedGroup`: one result dict per config, never raises.
 
-    One config runs as ``runner._task`` does; several run in one
-    :func:`run_fused` pass, each one alone (``runner._task``) if that pass fails.
+    One config runs as ``runner._task`` does (on the group's engine
+    threads); several run in one :func:`run_fused` pass, each one alone
+    (``runner._task``) if that pass fails.
     """
+    import os
+
     from . import runner
+
+    cfgs = group_cfg["configs"]
+    if group_cfg.get("threads"):
+        os.environ["SATQNET_THREADS"] = str(int(group_cfg["threads"]))  # this worker process's engine
 
     if len(cfgs) == 1:
         return [runner._task(cfgs[0], cities_bytes)]

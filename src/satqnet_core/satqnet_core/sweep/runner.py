@@ -167,9 +167,8 @@ def run_sweep(points, out_dir, spec=None, workers=None, dask=None, retry_failed=
         if path not in cities:
             cities[path] = Path(path).read_bytes()
     n_workers = int(workers) if workers else _default_workers()
-    # each worker process's engine gets its share of the cores (children inherit the variable)
-    threads_env = os.environ.get("SATQNET_THREADS")
-    os.environ["SATQNET_THREADS"] = threads_env or str(max(1, _default_workers() // n_workers))
+    # each local worker's engine gets its share of the cores (SATQNET_THREADS, when set, wins)
+    threads = None if os.environ.get("SATQNET_THREADS") else (1 if dask else max(1, _default_workers() // n_workers))
     backend = DaskBackend(dask, n_workers) if dask else LocalBackend(n_workers)
     bar = None
     if progress:
@@ -179,7 +178,7 @@ def run_sweep(points, out_dir, spec=None, workers=None, dask=None, retry_failed=
                    dynamic_ncols=True, file=sys.stderr, mininterval=0.5)
     cancel = False
     try:
-        queue = iter(sorted((FusedGroup(g) for g in plan_groups(todo)), key=lambda g: g.cost, reverse=True))
+        queue = iter(sorted((FusedGroup(g, threads) for g in plan_groups(todo)), key=lambda g: g.cost, reverse=True))
         pending = {}
 
         def fill():
@@ -215,9 +214,5 @@ def run_sweep(points, out_dir, spec=None, workers=None, dask=None, retry_failed=
         if bar is not None:
             bar.close()
         backend.close(cancel=cancel)
-        if threads_env is None:
-            os.environ.pop("SATQNET_THREADS", None)
-        else:
-            os.environ["SATQNET_THREADS"] = threads_env
         outcome.wall_s = time.perf_counter() - t0
     return outcome
