@@ -37,7 +37,12 @@ arrays passed, 5x with the bundles); helpers over scalars (``_visible``,
 ``_pseudo_bearing_key``) cost nothing.
 
 :func:`run_block` fuses all of it over a block of epochs (one call, no Python
-per epoch); :func:`service_edges` and :func:`forest_step` are the per-epoch
+per epoch); :func:`edges_block` and :func:`forest_block` are its two halves
+for the threaded engine (edges of a chunk of epochs on a worker thread,
+the forest in epoch order; both without the GIL); :func:`visible_block` and
+:func:`variant_edges_block` split pass 1 from the rest for sweep fusion
+(the sorted visible lists once, the edges of each service variant from
+them); :func:`service_edges` and :func:`forest_step` are the per-epoch
 entry points of the ROS nodes. Both paths run the same compiled functions on
 the same state, so they give bit-identical results; the state (candidate
 lists, cached rings, buffer sizes) only ever changes the speed.
@@ -81,6 +86,11 @@ __all__ = [
     "fill_windows",
     "fill_accumulation",
     "run_block",
+    "edges_block",
+    "forest_block",
+    "STATUS_EDGES_FULL",
+    "visible_block",
+    "variant_edges_block",
 ]
 
 POLICY_BPC = 0
@@ -90,6 +100,9 @@ POLICY_MPC = 1
 # are too small; the caller grows them and repeats the epoch (results do not
 # depend on buffer sizes).
 STATUS_CANDIDATES_FULL = -1
+# Negative return code of edges_block: the block's edge arrays are full; the
+# caller grows them and resumes at the epoch returned.
+STATUS_EDGES_FULL = -2
 
 # edge keys a*N + b (+1) must fit in the upper 32 bits of a hash slot
 MAX_STATIONS = 46340
@@ -1399,4 +1412,229 @@ def run_block(k0, k1, step_s, use_orbit, orbit, pos, pos_block, st, vc, lk, eb, 
         inst_lcc[k] = rec_l[0]
         _fill_windows(k, n_epochs, win_n, rec_w, rec_p, rec_l, nrec, win_pairs, win_lcc)
         _fill_accumulation(k, rec_w, rec_p, rec_l, nrec, need_pairs, need_lcc, ptr, accum)
+    return k1, 0
+
+
+@njit(cache=True, nogil=True)
+def edges_block(k0, k1, step_s, use_orbit, orbit, pos, pos_block, st, vc, lk, eb, e_off, e_a, e_b, e_r):
+    """Service edges of epochs k0..k1-1 into one block's arrays, without the GIL.
+
+    The first half of :func:`run_block` (positions and :func:`service_edges`
+    per epoch), for a worker thread of the threaded batch engine: epoch
+    ``k0 + i`` gets the edges ``e_off[i]:e_off[i + 1]`` of ``e_a, e_b``
+    (stations, sorted by (a, b)) and ``e_r`` (rates, 1/s). ``e_off[0]`` is
+    set by the caller (0 for a fresh block; kept when resuming).
+
+    The state in ``vc`` / ``eb`` (candidate lists, heads, rings, hash size)
+    only changes the speed, so any split of the epochs over threads, each
+    with its own state, gives the same edges (tests/test_perf_equivalence.py).
+
+    Returns
+    -------
+    k, status : int
+        ``(k1, 0)`` when done; otherwise the first epoch not done and
+        :data:`STATUS_CANDIDATES_FULL` or :data:`STATUS_EDGES_FULL`.
+    """
+    out_a, out_b, out_r = eb.out_a, eb.out_b, eb.out_r
+    cap = e_a.shape[0]
+    for k in range(k0, k1):
+        if use_orbit:
+            _propagate_epoch(k * step_s, orbit, pos)
+            n = _epoch_edges(pos, st, vc, lk, eb)
+        else:
+            n = _epoch_edges(pos_block[k - k0], st, vc, lk, eb)
+        if n < 0:
+            return k, n
+        o = e_off[k - k0]
+        if o + n > cap:
+            return k, STATUS_EDGES_FULL
+        for i in range(n):
+            e_a[o + i] = out_a[i]
+            e_b[o + i] = out_b[i]
+            e_r[o + i] = out_r[i]
+        e_off[k - k0 + 1] = o + n
+    return k1, 0
+
+
+@njit(cache=True, nogil=True)
+def forest_block(k0, k1, e_off, e_a, e_b, e_r, fs, tr):
+    """The second half of :func:`run_block` over a block from :func:`edges_block`, without the GIL.
+
+    E_k, S_k and |E_k| (:func:`rate_sum`), the window forest
+    (:func:`forest_push`, :func:`fill_windows`, :func:`fill_accumulation`)
+    for epochs k0..k1-1 in order: the same compiled functions on the same
+    edges as :func:`run_block`, so the same trace to the bit.
+    """
+    fa, fb, fw, nf_arr, na, nb, nw = fs.fa, fs.fb, fs.fw, fs.nf, fs.na, fs.nb, fs.nw
+    st_cities, parent, size, cities = fs.st_cities, fs.parent, fs.size, fs.cities
+    rec_w, rec_p, rec_l, win_n, ptr, n_epochs = fs.rec_w, fs.rec_p, fs.rec_l, fs.win_n, fs.ptr, fs.n_epochs
+    need_pairs, need_lcc = fs.need_pairs, fs.need_lcc
+    S, E, n_edges, inst_pairs, inst_lcc = tr.S, tr.E, tr.n_edges, tr.inst_pairs, tr.inst_lcc
+    win_pairs, win_lcc, accum = tr.win_pairs, tr.win_lcc, tr.accum
+    for k in range(k0, k1):
+        o = e_off[k - k0]
+        n = e_off[k - k0 + 1] - o
+        e = rate_sum(e_r[o:], n)
+        E[k] = e
+        S[k] = e / n if n else 0.0  # M7: S_k = 0 when E_k is empty
+        n_edges[k] = n
+        nf = nf_arr[0]
+        kf, nrec = forest_push(k, e_a[o:], e_b[o:], n, fa, fb, fw, nf, st_cities, parent, size, cities,
+                               na, nb, nw, rec_w, rec_p, rec_l)
+        for i in range(kf):
+            fa[i] = na[i]
+            fb[i] = nb[i]
+            fw[i] = nw[i]
+        nf_arr[0] = kf
+        inst_pairs[k] = rec_p[0]
+        inst_lcc[k] = rec_l[0]
+        _fill_windows(k, n_epochs, win_n, rec_w, rec_p, rec_l, nrec, win_pairs, win_lcc)
+        _fill_accumulation(k, rec_w, rec_p, rec_l, nrec, need_pairs, need_lcc, ptr, accum)
+
+
+@njit(cache=True)
+def visible_block(k0, k1, step_s, use_orbit, orbit, pos, pos_block, st, vc, lk, counters,
+                  b_act, b_sat, b_off, b_id, b_rng, b_cz):
+    """Every visible pair of epochs k0..k1-1, sorted per satellite, into one block's arrays (sweep fusion).
+
+    Pass 1 of the edge kernel on a cache built with ``terminals=None`` and
+    :func:`link_args` ``terminals`` >= its capacity, ``min_visible=1``: for
+    each satellite every visible station sorted by (range, station id),
+    as :func:`visible_pairs` lists them. Epoch ``k0 + i`` has the listed
+    satellites ``b_act[i]:b_act[i + 1]``; listed satellite j is ``b_sat[j]``
+    with stations ``b_off[j]:b_off[j + 1]`` of ``b_id`` (ids), ``b_rng``
+    (ranges, m) and ``b_cz`` (cos z). ``b_act[0]`` and ``b_off[b_act[0]]``
+    are set by the caller (0 for a fresh block; kept when resuming).
+
+    Returns
+    -------
+    k, status : int
+        ``(k1, 0)``, or the first epoch not done and
+        :data:`STATUS_CANDIDATES_FULL` / :data:`STATUS_EDGES_FULL` (grow
+        the cache / the block arrays and resume at k).
+    """
+    act_sat, act_off, sel_id, sel_rng, sel_cz = vc.act_sat, vc.act_off, vc.sel_id, vc.sel_rng, vc.sel_cz
+    cap_act = b_sat.shape[0]
+    cap_sel = b_id.shape[0]
+    for k in range(k0, k1):
+        if use_orbit:
+            _propagate_epoch(k * step_s, orbit, pos)
+            n = _service_sets(pos, st, vc, lk, counters)
+        else:
+            n = _service_sets(pos_block[k - k0], st, vc, lk, counters)
+        if n < 0:
+            return k, n
+        a0 = b_act[k - k0]
+        o0 = b_off[a0]
+        m = act_off[n]
+        if a0 + n + 1 > cap_act or o0 + m > cap_sel:
+            return k, STATUS_EDGES_FULL
+        for j in range(n):
+            b_sat[a0 + j] = act_sat[j]
+            b_off[a0 + j + 1] = o0 + act_off[j + 1]
+        for i in range(m):
+            b_id[o0 + i] = sel_id[i]
+            b_rng[o0 + i] = sel_rng[i]
+            b_cz[o0 + i] = sel_cz[i]
+        b_act[k - k0 + 1] = a0 + n
+    return k1, 0
+
+
+@njit(cache=True)
+def _sets_from_visible(j0, j1, st, b_sat, b_off, b_id, b_rng, b_cz, vc, lk):
+    # The service sets _service_sets would pick, from the sorted visible
+    # lists of visible_block (listed satellites j0..j1-1): the same stations
+    # in the same order with the same ranges and cos z.
+    st_pack = st.pack
+    act_sat, act_off, sel_id, sel_rng, sel_cz = vc.act_sat, vc.act_off, vc.sel_id, vc.sel_rng, vc.sel_cz
+    top_key, top_id, top_pos = vc.top_key, vc.top_id, vc.top_pos
+    terminals = lk.terminals
+    hub_nearest = lk.hub_nearest
+    min_vis = lk.min_visible
+    n_act = 0
+    off = 0
+    for j in range(j0, j1):
+        o = b_off[j]
+        nv = b_off[j + 1] - o
+        if nv < min_vis:
+            continue
+        if not hub_nearest:
+            m = min(nv, terminals)
+            for i in range(m):
+                top_pos[i] = o + i
+        else:
+            hub = b_id[o]
+            oh = 8 * hub
+            top_key[0] = -2.0
+            top_id[0] = hub
+            top_pos[0] = o
+            m = 1
+            for i in range(o + 1, o + nv):
+                gid = b_id[i]
+                og = 8 * gid
+                key = -(st_pack[oh + 3] * st_pack[og + 3] + st_pack[oh + 4] * st_pack[og + 4]
+                        + st_pack[oh + 5] * st_pack[og + 5])
+                if m == terminals and not (key < top_key[m - 1] - _TIE_EPS or (
+                        key <= top_key[m - 1] + _TIE_EPS and gid < top_id[m - 1])):
+                    continue
+                if m < terminals:
+                    m += 1
+                jj = m - 1
+                while jj > 1 and (key < top_key[jj - 1] - _TIE_EPS or (
+                        key <= top_key[jj - 1] + _TIE_EPS and gid < top_id[jj - 1])):
+                    top_key[jj] = top_key[jj - 1]
+                    top_id[jj] = top_id[jj - 1]
+                    top_pos[jj] = top_pos[jj - 1]
+                    jj -= 1
+                top_key[jj] = key
+                top_id[jj] = gid
+                top_pos[jj] = i
+        act_sat[n_act] = b_sat[j]
+        act_off[n_act] = off
+        for i in range(m):
+            p = top_pos[i]
+            sel_id[off + i] = b_id[p]
+            sel_rng[off + i] = b_rng[p]
+            sel_cz[off + i] = b_cz[p]
+        off += m
+        n_act += 1
+    act_off[n_act] = off
+    return n_act
+
+
+@njit(cache=True)
+def variant_edges_block(k0, k1, st, b_act, b_sat, b_off, b_id, b_rng, b_cz, vc, lk, eb, e_off, e_a, e_b, e_r):
+    """One service variant's edges of epochs k0..k1-1 from :func:`visible_block`'s lists (sweep fusion).
+
+    ``vc``, ``lk``, ``eb`` are the variant's own cache (service sets, MPC
+    rings), link arguments and edge buffers; the edges of each epoch equal
+    :func:`service_edges` of its positions with the variant's parameters.
+    Output as :func:`edges_block` (``e_off[0]`` set by the caller).
+
+    Returns
+    -------
+    k, status : int
+        ``(k1, 0)``, or the first epoch not done and :data:`STATUS_EDGES_FULL`.
+    """
+    counters = eb.counters
+    out_a, out_b, out_r = eb.out_a, eb.out_b, eb.out_r
+    n_st = st.trig.shape[0]
+    cap = e_a.shape[0]
+    for k in range(k0, k1):
+        n_act = _sets_from_visible(b_act[k - k0], b_act[k - k0 + 1], st, b_sat, b_off, b_id, b_rng, b_cz, vc, lk)
+        _etas(vc.act_off[n_act], vc, lk)
+        if lk.policy != POLICY_BPC:
+            _mpc_rings(n_act, st, vc)
+        n = _pairs(n_act, n_st, vc, lk, eb)
+        _sort_edges(n, n_st, eb)
+        o = e_off[k - k0]
+        if o + n > cap:
+            return k, STATUS_EDGES_FULL
+        counters[C_EPOCHS] += 1
+        counters[C_EDGES] += n
+        for i in range(n):
+            e_a[o + i] = out_a[i]
+            e_b[o + i] = out_b[i]
+            e_r[o + i] = out_r[i]
+        e_off[k - k0 + 1] = o + n
     return k1, 0

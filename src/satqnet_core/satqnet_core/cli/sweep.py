@@ -78,6 +78,11 @@ def cmd_sweep(args):
           f"{cached} already in {out}; {sat_epochs:.3g} satellite-epochs in all")
     todo = [e for p, e in zip(points, estimates) if not store.is_done(p.config_hash)]
     workers = _fit_workers(todo, args) if todo else args.workers
+    from ..sweep.fusion import fused_cost
+
+    fc = fused_cost(points)
+    print(f"fused: {fc['passes']} passes over {fc['satellite_epochs']:.3g} satellite-epochs (propagation and "
+          f"visibility shared), {fc['edge_builders']} edge builders, {fc['forests']} window forests")
     if args.dry_run:
         return 0
     outcome = run_sweep(points, out, spec=spec, workers=workers, dask=args.dask,
