@@ -174,7 +174,7 @@ def run_fused(cfgs, block_epochs=64):
         for that config alone. ``timing`` has run_config's keys; the shared
         engine time is split evenly over the configurations.
     """
-    from ..engine import LinkService, fast_orbit_matches, orbit_elements
+    from ..engine import LinkService, _station_use_chunk, fast_orbit_matches, orbit_elements
     from ..kernels import (
         STATUS_CANDIDATES_FULL,
         STATUS_EDGES_FULL,
@@ -251,6 +251,7 @@ def run_fused(cfgs, block_epochs=64):
         for m in members:
             e = m.variant.edges
             forest_block(k0, k1, e.off, e.a, e.b, e.r, m.fs.args, m.tr)
+            _station_use_chunk(k0, k1, e.off, e.a, e.b, m.fs.args.st_cities, m.conn.station_use.args())
             m.conn.forest.mark_filled(k1)
     engine_s = (time.perf_counter() - t1 - t_setup) / len(members)
     results = []
