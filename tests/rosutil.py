@@ -32,3 +32,12 @@ def spin_until(executor, predicate, timeout_s, step_s=0.05):
             return bool(predicate())
         executor.spin_once(timeout_sec=min(step_s, remaining_s))
     return True
+
+
+def same_summary(twin, batch):
+    """The twin's summary equals the batch one apart from ``timing`` and the twin's ``integrity`` block
+    (the stranded-city keys included)."""
+    twin = {k: v for k, v in twin.items() if k not in ("timing", "integrity")}
+    batch = {k: v for k, v in batch.items() if k != "timing"}
+    assert set(twin) == set(batch), set(twin) ^ set(batch)
+    return twin == batch

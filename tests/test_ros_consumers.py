@@ -29,9 +29,9 @@ def test_wait_for_subscribers_and_late_joiners(rclpy_context, tmp_path):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from sensor_msgs.msg import PointCloud2
+    from satqnet_interfaces.msg import Metrics, Waits
 
-    from satqnet_ros import common, messages
+    from satqnet_ros import common
     from satqnet_ros.connectivity_node import ConnectivityNode
     from satqnet_ros.controller_node import ControllerNode
     from satqnet_ros.link_service_node import LinkServiceNode
@@ -59,8 +59,7 @@ def test_wait_for_subscribers_and_late_joiners(rclpy_context, tmp_path):
         extra.append(scheduler)
         ex.add_node(scheduler)
         got = []
-        scheduler.create_subscription(PointCloud2, "/satqnet/metrics",
-                                      lambda m: got.append(int(messages.from_cloud(m)["k"][0])), common.QOS_TABLE)
+        scheduler.create_subscription(Metrics, "/satqnet/metrics", lambda m: got.append(int(m.k)), common.QOS_TABLE)
         assert spin_until(ex, lambda: ctl.finished, DEADLINE_S)
         assert spin_until(ex, lambda: set(got) == set(range(ctl.n_epochs)), 5.0), sorted(set(got))[:5]
         assert got[0] == 0  # from the first epoch on
@@ -69,10 +68,10 @@ def test_wait_for_subscribers_and_late_joiners(rclpy_context, tmp_path):
         extra.append(late)
         ex.add_node(late)
         late_metrics, late_waits = [], []
-        late.create_subscription(PointCloud2, "/satqnet/metrics", late_metrics.append, common.QOS_RESULTS)
-        late.create_subscription(PointCloud2, "/satqnet/waits", late_waits.append, common.QOS_RESULTS)
+        late.create_subscription(Metrics, "/satqnet/metrics", late_metrics.append, common.QOS_RESULTS)
+        late.create_subscription(Waits, "/satqnet/waits", late_waits.append, common.QOS_RESULTS)
         assert spin_until(ex, lambda: len(late_metrics) == ctl.n_epochs and late_waits, DEADLINE_S)
-        assert int(messages.from_cloud(late_metrics[-1])["k"][0]) == ctl.n_epochs - 1
+        assert int(late_metrics[-1].k) == ctl.n_epochs - 1
     finally:
         ex.shutdown()
         for n in nodes + extra:

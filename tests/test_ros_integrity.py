@@ -60,7 +60,7 @@ def _nodes(context, **controller):
     return out
 
 
-def _forged(kind, sim, k, metrics_dtype):
+def _forged(kind, sim, k):
     """(message type, topic, message) of one forgery of issue 15, relative to the current epoch k."""
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import PointCloud2
@@ -77,10 +77,12 @@ def _forged(kind, sim, k, metrics_dtype):
         rows["rate_hz"] = [math.nan, math.inf]
         return PointCloud2, "/satqnet/edges", messages.to_cloud(rows, sim.stamp(k + 1))
     if kind == "forged metrics row":
-        row = np.zeros(1, metrics_dtype)
-        row["k"] = k + 1
-        row["S"] = 1e9
-        return PointCloud2, "/satqnet/metrics", messages.to_cloud(row, sim.stamp(k + 1))
+        from satqnet_interfaces.msg import Metrics
+
+        msg = Metrics(k=k + 1, mean_rate_hz=1e9)
+        msg.header.stamp = sim.stamp(k + 1)
+        msg.header.frame_id = messages.FRAME_ID
+        return Metrics, "/satqnet/metrics", msg
     raise AssertionError(kind)
 
 
@@ -108,7 +110,7 @@ def test_a_forged_message_ends_a_lockstep_run_with_one_line(kind, rclpy_context,
             ctl._publish_epoch(k)
             assert spin_until(ex, lambda k=k: ctl.got_metrics[k], DEADLINE_S)
         sim = messages.SimTime.from_config(ctl.cfg)
-        msg_type, topic, msg = _forged(kind, sim, ctl.k_pub, ctl._metrics_dtype)
+        msg_type, topic, msg = _forged(kind, sim, ctl.k_pub)
         qos = common.QOS_CLOCK if msg_type.__name__ == "Clock" else common.QOS_TABLE
         pub = forger.create_publisher(msg_type, topic, qos)
         assert spin_until(ex, lambda: pub.get_subscription_count() >= 1, DEADLINE_S)

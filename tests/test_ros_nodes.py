@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
-from rosutil import spin_until  # noqa: E402
+from rosutil import same_summary, spin_until  # noqa: E402
 from satqnet_interfaces.msg import Forecast, Metrics  # noqa: E402
 from sensor_msgs.msg import PointCloud2, PointField  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
@@ -113,15 +113,6 @@ def graph(rclpy_context):
     yield make
     for g in made:
         g.close()
-
-
-def _same_summary(twin, batch):
-    """The twin's summary equals the batch one apart from ``timing`` and the twin's ``integrity`` block
-    (the stranded-city keys included)."""
-    twin = {k: v for k, v in twin.items() if k not in ("timing", "integrity")}
-    batch = {k: v for k, v in batch.items() if k != "timing"}
-    assert set(twin) == set(batch), set(twin) ^ set(batch)
-    return twin == batch
 
 
 def test_late_joiner_gets_ground_stations(rclpy_context, graph, batch):
@@ -237,7 +228,7 @@ def test_pause_step_and_reset(rclpy_context, graph, batch, tmp_path):
     assert g.call(pause, SetBool.Request(data=False)).success
     assert g.until(lambda: ctl.done.done())
     assert ctl.done.result() == 0
-    assert _same_summary(ctl.summary, batch["summary"])
+    assert same_summary(ctl.summary, batch["summary"])
     assert ctl.summary["timing"]["dropped_epochs"] == 0
     assert (tmp_path / "run" / "summary.json").is_file() and not (tmp_path / "run" / "INCOMPLETE").exists()
     names = [f"satqnet: /satqnet/{n}" for n in ("orbit_node", "link_service_node", "connectivity_node",
@@ -274,7 +265,7 @@ def test_external_clock_forecast_and_waits(rclpy_context, graph, batch, tmp_path
         clock.destroy_timer(timer)
     assert g.until(lambda: ctl.done.done())
     assert ctl.done.result() == 0
-    assert _same_summary(ctl.summary, batch["summary"])
+    assert same_summary(ctl.summary, batch["summary"])
     assert ctl.summary["timing"]["front_end"] == "twin/external"
 
     trace, dt = batch["trace"], batch["scenario"].step_s
@@ -352,7 +343,7 @@ def test_realtime_mode_paces_and_accounts_for_drops(rclpy_context, graph, batch,
     # 120 sim s at 60x take 2 wall s at least: the clock followed the wall, not the pipeline
     assert timing["wall_s"] >= (batch["scenario"].n_epochs - 1) / 60.0
     if timing["dropped_epochs"] == 0:  # the pipeline kept up: nothing differs from the batch
-        assert _same_summary(ctl.summary, batch["summary"])
+        assert same_summary(ctl.summary, batch["summary"])
     assert ctl.summary["n_epochs"] == batch["scenario"].n_epochs
 
 

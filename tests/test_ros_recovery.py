@@ -189,10 +189,10 @@ def test_kill_9_and_restart_of_a_stage_mid_run_keeps_the_batch_summary(stage, tm
                                                                         batch_summary):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import PointCloud2
+    from satqnet_interfaces.msg import Metrics
     from std_srvs.srv import SetBool
 
-    from satqnet_ros import common, messages
+    from satqnet_ros import common
 
     twin = _Twin(tmp_path)
     first = twin.params("twin", start_paused=True, resend_timeout_s=0.5, out_dir=str(tmp_path / "run"))
@@ -202,8 +202,7 @@ def test_kill_9_and_restart_of_a_stage_mid_run_keeps_the_batch_summary(stage, tm
     ex = SingleThreadedExecutor(context=rclpy_context)
     ex.add_node(probe)
     seen = []
-    sub = probe.create_subscription(PointCloud2, "/satqnet/metrics",
-                                    lambda m: seen.append((time.monotonic(), int(messages.from_cloud(m)["k"][0]))),
+    sub = probe.create_subscription(Metrics, "/satqnet/metrics", lambda m: seen.append((time.monotonic(), int(m.k))),
                                     common.QOS_TABLE)
     pause = probe.create_client(SetBool, "/satqnet/controller_node/pause")
 

@@ -21,7 +21,7 @@ try:
 except ImportError:  # source checkout without the colcon install space
     sys.path.insert(0, str(REPO_ROOT / "src" / "satqnet_ros"))
 
-from rosutil import spin_until  # noqa: E402
+from rosutil import same_summary, spin_until  # noqa: E402
 
 from satqnet_core.config import load_config  # noqa: E402
 from satqnet_core.engine import run_trace  # noqa: E402
@@ -41,15 +41,6 @@ def batch_summary():
     cfg = load_config(None, SMALL)
     scenario = Scenario.from_config(cfg)
     return summarize(run_trace(scenario), cfg, scenario.counts())
-
-
-def _same_summary(twin, batch):
-    """The twin's summary equals the batch one apart from ``timing`` and the twin's ``integrity`` block
-    (the stranded-city keys included)."""
-    twin = {k: v for k, v in twin.items() if k not in ("timing", "integrity")}
-    batch = {k: v for k, v in batch.items() if k != "timing"}
-    assert set(twin) == set(batch), set(twin) ^ set(batch)
-    return twin == batch
 
 
 class _Processes:
@@ -106,7 +97,7 @@ def test_four_processes_in_lockstep_reproduce_the_batch_summary(processes, tmp_p
     ctl.wait(timeout=DEADLINE_S)
     assert ctl.returncode == 0, pr.log("controller_node")
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert _same_summary(summary, batch_summary)
+    assert same_summary(summary, batch_summary)
     assert summary["timing"]["front_end"] == "twin/lockstep"
     assert summary["timing"]["dropped_epochs"] == 0
     assert list(summary)[-2:] == ["integrity", "timing"]
@@ -180,7 +171,7 @@ def test_link_service_restart_mid_run_loses_and_repeats_nothing(processes, tmp_p
         probe.destroy_node()
     assert ctl.returncode == 0, pr.log("controller_node")
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert _same_summary(summary, batch_summary)
+    assert same_summary(summary, batch_summary)
     assert summary["timing"]["clock_resends"] >= 2
     assert summary["timing"]["dropped_epochs"] == 0
 
@@ -193,7 +184,7 @@ def test_satqnet_twin_verb_in_one_process(tmp_path, ros_domain_id, capsys, batch
     text = capsys.readouterr().out
     assert rc == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert _same_summary(summary, batch_summary)
+    assert same_summary(summary, batch_summary)
     assert f"run directory: {out}" in text and "criterion city" in text
 
 

@@ -174,8 +174,9 @@ def test_mcap_round_trip_equals_what_was_published(recording):
     kinds = mcap_channels(recording["path"])
     assert kinds["/satqnet/ground_stations"][1] == "transient_local"
     assert kinds["/satqnet/cities"] == ("satqnet_interfaces/msg/Cities", "transient_local")
-    assert kinds["/satqnet/metrics"] == ("satqnet_interfaces/msg/Metrics", "volatile")
-    assert kinds["/satqnet/cities/components"] == ("satqnet_interfaces/msg/CityComponents", "volatile")
+    # the result topics are transient-local, so a late joiner gets their latest records
+    assert kinds["/satqnet/metrics"] == ("satqnet_interfaces/msg/Metrics", "transient_local")
+    assert kinds["/satqnet/cities/components"] == ("satqnet_interfaces/msg/CityComponents", "transient_local")
     assert kinds["/satqnet/edges"] == ("sensor_msgs/msg/PointCloud2", "volatile")
 
 

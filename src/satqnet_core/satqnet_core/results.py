@@ -268,6 +268,9 @@ class RunDir:
 
     MARKER = "INCOMPLETE"
     OUTPUTS = ("summary.json", "epochs.parquet", "config.resolved.yaml")
+    # written into the directory by the run's front-end before the run takes it
+    # (`satqnet twin --record`): allowed there, and never removed by a replacement
+    COMPANIONS = ("twin.mcap",)
 
     def __init__(self, path, cfg, force=False, option="--out"):
         self.path = Path(path)
@@ -299,7 +302,7 @@ class RunDir:
                               f"a new or unfinished run directory (it holds a finished run"
                               f"{f' of config {old}' if old else ''}; choose another --out or pass --force "
                               f"to replace it)")
-        known = {cls.MARKER, *cls.OUTPUTS, "plots"}
+        known = {cls.MARKER, *cls.OUTPUTS, *cls.COMPANIONS, "plots"}
         foreign = sorted(p.name for p in path.iterdir() if p.name not in known and not p.name.startswith("."))
         if foreign:
             raise RunDirError(option, str(path),

@@ -7,11 +7,8 @@ satqnet_ros.cli_record ...``), with the same one-line errors and exit 2.
 """
 
 import argparse
-import os
-import sys
 import time
 
-from satqnet_core.errors import SatqnetError
 
 __all__ = ["standalone", "ros_context", "spin_for", "host_port"]
 
@@ -22,23 +19,18 @@ def standalone(register, argv=None, prog="satqnet"):
     sub = parser.add_subparsers(dest="command")
     register(sub)
     args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 0
-    try:
-        return int(args.func(args) or 0)
-    except SatqnetError as exc:
-        print(f"{prog} {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{prog} {args.command}: interrupted", file=sys.stderr)
-        return 130
+    from satqnet_core.cli import run_verb
+
+    return run_verb(parser, args, prog)
 
 
 def ros_context(name):
-    """An initialised rclpy Context (discovery on localhost unless the caller chose otherwise)."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    """An initialised rclpy Context, DDS on loopback unless asked otherwise (``common.apply_dds_environment``)."""
     import rclpy
+
+    from .common import apply_dds_environment
+
+    apply_dds_environment()
 
     context = rclpy.Context()
     rclpy.init(args=[name], context=context)

@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 from satqnet_core.errors import ConfigError
-from satqnet_core.results import default_run_dir
+from satqnet_core.results import RunDir, default_run_dir
 
 from .common import normalize_namespace
 
@@ -33,9 +33,15 @@ def twin_run_dir(cfg, namespace=None, root="runs"):
     return base.with_name(f"{base.name}-{namespace_tag(namespace)}")
 
 
+# What the twin's own attachments (``satqnet twin --record``) write into its run
+# directory before the controller takes it: such a directory still counts as new.
+ATTACHMENT_FILES = frozenset(RunDir.COMPANIONS)
+
+
 def _is_empty_dir(path):
+    """A directory holding nothing, or nothing but the twin's attachment files."""
     try:
-        return path.is_dir() and not any(path.iterdir())
+        return path.is_dir() and all(p.name in ATTACHMENT_FILES and p.is_file() for p in path.iterdir())
     except OSError:
         return False
 

@@ -21,7 +21,7 @@ from . import bench, grid, report, run, sweep
 from .args import positive_float, positive_int
 from .plugins import register_plugins
 
-__all__ = ["main", "build_parser", "VERBS", "positive_float", "positive_int"]
+__all__ = ["main", "build_parser", "run_verb", "VERBS", "positive_float", "positive_int"]
 
 VERBS = (grid, run, sweep, report, bench)
 
@@ -54,14 +54,19 @@ def main(argv=None):
     args, unknown = parser.parse_known_args(argv)
     if unknown and not getattr(args, "accepts_any_arguments", False):
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
+    return run_verb(parser, args)
+
+
+def run_verb(parser, args, prog="satqnet"):
+    """Run the parsed verb: a domain error is one line and exit 2, Ctrl-C one line and 130."""
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
     try:
         return int(args.func(args) or 0)
     except SatqnetError as exc:
-        print(f"satqnet {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prog} {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"satqnet {args.command}: interrupted", file=sys.stderr)
+        print(f"{prog} {args.command}: interrupted", file=sys.stderr)
         return 130
