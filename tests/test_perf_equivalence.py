@@ -124,12 +124,18 @@ def test_rebuilt_and_carried_candidate_lists_give_the_same_edges(small_scenario)
 
 @pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
 def test_bad_thread_counts_are_one_line_errors(small_scenario, value, monkeypatch):
-    with pytest.raises(ValueError, match=r"threads must be an integer in \[1, 1024\]"):
+    from satqnet_core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"^threads = .* is invalid: allowed an integer in \[1, 1024\]$"):
         run_trace(small_scenario, threads=value)
     monkeypatch.setenv("SATQNET_THREADS", value)
     from satqnet_core.engine import default_threads
-    with pytest.raises(ValueError, match=r"SATQNET_THREADS must be an integer in \[1, 1024\]"):
+    with pytest.raises(ConfigError, match=r"^SATQNET_THREADS = .* is invalid: allowed an integer in \[1, 1024\]$"):
         default_threads()
+    # a domain error: `satqnet run` prints it as one line and exits 2
+    from satqnet_core.cli import main
+
+    assert main(["run", "--quiet", "--no-plots", "--set", "time.horizon_s=5", "--out", "/tmp/unused"]) == 2
 
 
 def test_fast_propagator_equals_the_constellation_reference(small_scenario):

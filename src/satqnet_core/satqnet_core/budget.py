@@ -22,8 +22,9 @@ term               model
                    360 MB (small runs peak at 211-324 MB measured, the most
                    on a first run that compiles the kernels)
 ``ground``         ``land: none``: 160 B x L (lattice build, measured 134-153);
-                   ``snap``: the 1 km land mask, 1.4 GB, unless the snapped set
-                   is in the disk cache, + 200 B x L
+                   ``snap``: the land mask's streamed pass (150 MB, once per
+                   machine; satqnet_core.landmask), unless the snapped set is
+                   in the disk cache, + 200 B x L
 ``stations``       station tables 250 B x N + the kernels' search grid
                    16 B x g^3, g = ceil(2 / max(cap chord, 1e-3))
 ``constellation``  orbital elements, positions and their checks: 3.5 kB x S
@@ -36,10 +37,15 @@ term               model
                    copies: 8 B x K x (2 (5 + 2 windows + 2 thresholds) + 8)
 ``summary``        per wait entry 3 kB + 300 B x phase bins (JSON lists)
 ``plots``          ``satqnet run`` without ``--no-plots``: the station map draws
-                   the land mask (1.4 GB, once per process) + 64 B x K
+                   the cached 1/3-degree land raster (0.1 MB) + 64 B x K
+``threads``        the threaded engine (``--threads``, default all cores): each
+                   extra worker's candidate lists + 2 x threads edge chunks of
+                   128 epochs x min(2 x 4N, the epoch's edge bound) x 16 B
 =================  ==========================================================
 
-Calibration (peak RSS, 2-core machine): the baseline's engine and summary
+Calibration (peak RSS, 2-core machine; measured before the land mask was
+streamed, when a cold ground build and the station map each loaded the full
+1.4 GB mask, so the cold figures are now lower): the baseline's engine and summary
 (:func:`satqnet_core.run.run_config`) measure 0.30 GB with the snapped
 stations cached (estimate 0.38 GB) and 1.44 GB without (estimate 1.78 GB);
 ``satqnet run`` of the baseline with its plots 1.32 GB (estimate 1.78 GB);
@@ -67,6 +73,7 @@ from pathlib import Path
 
 from . import config as config_mod
 from .errors import ConfigError, SatqnetError
+from .threads import THREAD_CHUNK_EPOCHS, resolve_threads
 
 __all__ = ["BudgetError", "Estimate", "estimate", "lattice_size", "memory_limit_bytes", "preflight",
            "check_caps", "format_bytes", "format_duration", "MEMORY_LIMIT_ENV"]
@@ -78,7 +85,9 @@ _R_EARTH_KM = 6371.0  # mean radius, MODEL.md section 1
 _BASE_B = 360e6
 _GROUND_NONE_B_PER_POINT = 160.0
 _GROUND_SNAP_B_PER_POINT = 200.0
-_LAND_MASK_B = 1.4e9
+# the land mask is streamed (satqnet_core.landmask): its one pass to the cached
+# compact form peaks at about 140 MB; later processes read the 3 MB cache
+_LAND_MASK_B = 150e6
 # the shipped land snap keeps 37 % of a global lattice (945 of 2580 at the
 # baseline, 77882 of 208368 at 40 km); estimates use 40 %
 _SNAP_KEEP_FRACTION = 0.40
@@ -315,7 +324,7 @@ def _pairs_per_satellite(policy, t):
     return t * (t - 1) // 2 if policy == "bpc" else max(2 * (t - 1), 0)
 
 
-def estimate(cfg, copies=1, scope="run", plots=False):
+def estimate(cfg, copies=1, scope="run", plots=False, threads=None):
     """Estimated peak memory and wall time of running ``cfg`` (module docstring).
 
     Parameters
@@ -325,11 +334,15 @@ def estimate(cfg, copies=1, scope="run", plots=False):
     copies : int
         Processes that each build the scenario (4 for ``satqnet twin
         --processes``).
+    threads : int, optional
+        Engine threads (default :func:`~satqnet_core.threads.default_threads`,
+        as ``run_config``): each extra one holds its own candidate lists and
+        edge chunks.
     scope : {"run", "ground"}
         ``"ground"``: only what ``satqnet grid`` builds (the stations).
     plots : bool
         The run writes its plots (``satqnet run`` without ``--no-plots``):
-        the station map draws the 1 km land mask.
+        the station map draws the cached land raster.
 
     Returns
     -------
@@ -372,9 +385,17 @@ def estimate(cfg, copies=1, scope="run", plots=False):
         "trace": 8.0 * K * (2 * (5 + 2 * n_win + 2 * n_thr) + 8),
         "summary": entries * (_ENTRY_B + _PHASE_BIN_B * a["phase_bins"]),
     }
+    n_threads = resolve_threads(threads)
+    if n_threads > 1:
+        # the threaded engine: each extra worker its own candidate lists, and two sets
+        # of per-worker edge chunks (THREAD_CHUNK_EPOCHS epochs of a, b, rate each;
+        # they start at 4 edges per station and epoch and double when full: one
+        # doubling counted, and never more than the epoch's edge bound)
+        chunk_edges = THREAD_CHUNK_EPOCHS * min(2.0 * max(64.0, 4.0 * stations), max(64.0, edge_cap))
+        terms["threads"] = (n_threads - 1) * terms["candidates"] + 2 * n_threads * chunk_edges * 16.0
     if plots:
         # one mask per process: counted once when the ground build loads it too
-        terms["plots"] = (0.0 if snap and not cached else _LAND_MASK_B) + 64.0 * K
+        terms["plots"] = 64.0 * K  # the station map reads the cached land raster (0.1 MB)
     t_ground = 0.0 if cached else points * _T_GROUND_POINT_S + (_T_LAND_MASK_S if snap else 0.0)
     t_engine = K * n_sat * (_T_SAT_EPOCH_S + _T_CANDIDATE_S * cand_mean)
     time_s = _T_STARTUP_S + t_ground + t_engine + K * entries * 5e-8

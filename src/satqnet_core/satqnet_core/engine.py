@@ -21,7 +21,6 @@ with a city elsewhere, and in the cities' majority component
 """
 
 import math
-import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -58,6 +57,7 @@ from .kernels import (
     service_edges_tuples,
     visible_pairs,
 )
+from .threads import THREAD_CHUNK_EPOCHS, default_threads, resolve_threads
 
 __all__ = ["BATCH_BLOCK_EPOCHS", "THREAD_CHUNK_EPOCHS", "default_threads", "resolve_threads",
            "EdgeList", "LinkService", "Connectivity", "StationUse", "Trace", "run_trace", "orbit_elements",
@@ -67,35 +67,6 @@ __all__ = ["BATCH_BLOCK_EPOCHS", "THREAD_CHUNK_EPOCHS", "default_threads", "reso
 # the ROS orbit node propagates in the same aligned blocks, so both
 # front-ends feed the link model bit-identical coordinates.
 BATCH_BLOCK_EPOCHS = 64
-
-# Contiguous epochs one worker thread computes per block of the threaded
-# engine: a worker's candidate lists are rebuilt once after each jump to its
-# next chunk, so longer chunks rebuild less (and hold more edges in memory).
-THREAD_CHUNK_EPOCHS = 128
-
-
-def default_threads():
-    """Worker threads of the batch engine: ``SATQNET_THREADS``, else every core this process may use."""
-    env = os.environ.get("SATQNET_THREADS", "").strip()
-    if env:
-        return resolve_threads(env, "SATQNET_THREADS")
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
-
-
-def resolve_threads(threads, name="threads"):
-    """``threads`` as an int >= 1 (None: :func:`default_threads`); one clear error line otherwise."""
-    if threads is None:
-        return default_threads()
-    try:
-        n = int(str(threads).strip()) if not isinstance(threads, int) else threads
-    except ValueError:
-        n = 0
-    if isinstance(threads, bool) or n < 1 or n > 1024:
-        raise ValueError(f"{name} must be an integer in [1, 1024], got {threads!r}")
-    return n
 
 
 @dataclass
