@@ -449,7 +449,8 @@ def _check_station_cap(g, points):
                           f"(these ground settings give {points:.3g} lattice points)")
 
 
-def preflight(cfg, verb="run", yes=False, copies=1, limit_b=None, stream=None, scope="run", plots=False):
+def preflight(cfg, verb="run", yes=False, copies=1, limit_b=None, stream=None, scope="run", plots=False,
+              threads=None):
     """Check a resolved config against the caps and the memory limit before any allocation.
 
     Parameters
@@ -483,7 +484,7 @@ def preflight(cfg, verb="run", yes=False, copies=1, limit_b=None, stream=None, s
         When the estimated peak memory passes the limit and not ``yes``.
     """
     check_caps(cfg, scope)
-    est = estimate(cfg, copies=copies, scope=scope, plots=plots)
+    est = estimate(cfg, copies=copies, scope=scope, plots=plots, threads=threads)
     limit = memory_limit_bytes() if limit_b is None else float(limit_b)
     if est.memory_b > limit and not yes:
         if limit_b is not None:

@@ -34,7 +34,7 @@ def cmd_twin(args):
     from satqnet_core.scenario import Scenario
 
     cfg = load_config(args.config, args.overrides)  # bad input fails here, before any node starts
-    preflight(cfg, args, "twin", copies=4 if args.processes else 1)
+    preflight(cfg, args, "twin", copies=4 if args.processes else 1, threads=1)  # nodes run one engine thread
     _require_rclpy()
     from . import twin
     from .common import normalize_namespace

@@ -52,7 +52,7 @@ def config_from_args(args):
     return load_config(args.config, args.overrides)
 
 
-def preflight(cfg, args, verb, copies=1, scope="run", plots=False):
+def preflight(cfg, args, verb, copies=1, scope="run", plots=False, threads=None):
     """The preflight budget of ``cfg`` (:func:`satqnet_core.budget.preflight`) under ``--yes``.
 
     Called by every verb before it builds a scenario: caps and a memory
@@ -60,7 +60,9 @@ def preflight(cfg, args, verb, copies=1, scope="run", plots=False):
     """
     from ..budget import preflight as check
 
-    return check(cfg, verb=verb, yes=getattr(args, "yes", False), copies=copies, scope=scope, plots=plots)
+    threads = getattr(args, "threads", None) if threads is None else threads
+    return check(cfg, verb=verb, yes=getattr(args, "yes", False), copies=copies, scope=scope, plots=plots,
+                 threads=threads)
 
 
 def out_dir(path, option="--out"):

@@ -109,7 +109,8 @@ def _preflight_points(points, args):
     for p in points:
         where = ", ".join(f"{k}={v!r}" for k, v in p.values.items()) or "the base config"
         try:
-            out.append(preflight(p.cfg, verb="sweep", yes=args.yes, stream=False))
+            # local workers split the cores (one engine thread each at the default worker count)
+            out.append(preflight(p.cfg, verb="sweep", yes=args.yes, stream=False, threads=1))
         except ConfigError as exc:
             raise ConfigError(f"{exc.key} (sweep point {where}, block {p.blocks[0]})", exc.value,
                               exc.allowed) from None
