@@ -30,6 +30,7 @@ __all__ = [
     "RunDir",
     "RunDirError",
     "default_run_dir",
+    "run_dir_name",
     "format_summary_table",
 ]
 
@@ -189,6 +190,11 @@ def write_epochs_parquet(trace, path):
     pq.write_table(table, str(path))
 
 
+def run_dir_name(cfg):
+    """``<UTC timestamp>-<config hash>``: the name of a new run directory of ``cfg`` (nothing is created)."""
+    return f"{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}-{config_hash(cfg)}"
+
+
 def default_run_dir(cfg, root="runs"):
     """A new, empty ``runs/<UTC timestamp>-<config hash>`` directory, claimed for this run.
 
@@ -196,10 +202,9 @@ def default_run_dir(cfg, root="runs"):
     same config started in the same second get distinct directories: the
     second is ``...-<config hash>-2`` (then ``-3``, ...).
     """
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     root = Path(root)
     _make_dirs(root, "--out")
-    name = f"{stamp}-{config_hash(cfg)}"
+    name = run_dir_name(cfg)
     for i in range(1, 10_000):
         path = root / (name if i == 1 else f"{name}-{i}")
         try:

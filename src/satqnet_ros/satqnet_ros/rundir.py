@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 from satqnet_core.errors import ConfigError
-from satqnet_core.results import RunDir, default_run_dir
+from satqnet_core.results import RunDir, run_dir_name
 
 from .common import normalize_namespace
 
@@ -29,8 +29,7 @@ def namespace_tag(namespace):
 
 def twin_run_dir(cfg, namespace=None, root="runs"):
     """``<root>/<UTC timestamp>-<config hash>-<namespace tag>`` (not yet claimed)."""
-    base = default_run_dir(cfg, root)
-    return base.with_name(f"{base.name}-{namespace_tag(namespace)}")
+    return Path(root) / f"{run_dir_name(cfg)}-{namespace_tag(namespace)}"
 
 
 # What the twin's own attachments (``satqnet twin --record``) write into its run
