@@ -237,3 +237,14 @@ def test_memory_estimate_bounds_a_measured_run():
     assert proc.returncode == 0, proc.stderr
     r = json.loads(proc.stdout.strip().splitlines()[-1])
     assert r["maxrss_b"] <= r["estimate_b"] <= 3 * r["maxrss_b"], r
+
+
+def test_a_satellite_count_beyond_any_machine_is_one_line(capsys):
+    """Found by the CLI fuzz: planes=1e308 became an int too large for a float inside the estimate."""
+    from satqnet_core.cli import main
+
+    for argv in (["bench", "--set", "constellation.planes=1e308"],
+                 ["run", "--quiet", "--set", "constellation.planes=1e9", "--set", "constellation.sats_per_plane=1e7"]):
+        assert main(argv) == 2
+        err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+        assert len(err) == 1 and "at most 1000000000000000 satellites" in err[0], err

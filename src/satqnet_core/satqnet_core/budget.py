@@ -88,6 +88,7 @@ _GROUND_SNAP_B_PER_POINT = 200.0
 # the land mask is streamed (satqnet_core.landmask): its one pass to the cached
 # compact form peaks at about 140 MB; later processes read the 3 MB cache
 _LAND_MASK_B = 150e6
+_MAX_SATELLITES = 10**15
 # the shipped land snap keeps 37 % of a global lattice (945 of 2580 at the
 # baseline, 77882 of 208368 at 40 km); estimates use 40 %
 _SNAP_KEEP_FRACTION = 0.40
@@ -417,13 +418,23 @@ def check_caps(cfg, scope="run"):
     - ``analysis.phase_bins`` above the number of epochs (or 12, the
       default, for shorter runs);
     - a global lattice beyond the kernels' 46340 stations (exact for
-      ``land: none``; with ``snap``, when even 30 % of its points pass).
+      ``land: none``; with ``snap``, when even 30 % of its points pass);
+    - more than 10^15 satellites (no machine holds them; beyond it the
+      estimate's own arithmetic would overflow): smaller absurd counts are
+      refused by the memory estimate, which ``--yes`` can override.
     """
     g = cfg["ground"]
     points, in_regions, _ = lattice_size(g)
     _check_station_cap(g, points)
     if scope == "ground":
         return
+    n_sat = config_mod.n_satellites(cfg)
+    if n_sat > _MAX_SATELLITES:
+        c = cfg["constellation"]
+        raise ConfigError("constellation (planes x sats_per_plane)",
+                          [c.get("planes"), c.get("sats_per_plane")] if not c.get("shells") else "shells",
+                          f"at most {_MAX_SATELLITES} satellites in all (this config has about "
+                          f"10^{len(str(n_sat)) - 1})")
     upper = max(1, int(math.ceil(in_regions)))
     T = cfg["service"]["terminals"]
     t_top = max(upper, config_mod.DEFAULTS["service"]["terminals"])
