@@ -36,6 +36,24 @@ _domain_id_offset = os.getpid() % _DOMAIN_ID_COUNT
 _domain_id_counter = itertools.count()
 
 
+def _hypothesis_profiles():
+    # CI (CI=true, as .ci/run is started) draws the same examples every run, so a
+    # submission's verdict never depends on the seed; elsewhere they are random,
+    # so the fuzz suites keep exploring. HYPOTHESIS_PROFILE picks one explicitly.
+    try:
+        from hypothesis import settings
+    except ImportError:
+        return
+    # no deadline: a per-example time limit is a timed assertion, and fails on a loaded machine
+    settings.register_profile("ci", derandomize=True, print_blob=True, deadline=None)
+    settings.register_profile("dev", print_blob=True, deadline=None)
+    default = "ci" if os.environ.get("CI", "").lower() in ("1", "true", "yes") else "dev"
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", default))
+
+
+_hypothesis_profiles()
+
+
 def pytest_configure(config):
     # rosidl's parser imports lark, which imports the deprecated sre_* modules.
     config.addinivalue_line("filterwarnings", "ignore::DeprecationWarning:lark.utils")

@@ -171,7 +171,7 @@ def argv_for(draw, verb):
 all_argv = st.sampled_from(sorted(OPTIONS)).flatmap(argv_for)
 
 
-@settings(max_examples=400, deadline=None, derandomize=False,
+@settings(max_examples=400, deadline=None,  # random, but fixed under CI (tests/conftest.py profiles)
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
                                  HealthCheck.filter_too_much])
 @given(argv=all_argv)
