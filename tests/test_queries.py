@@ -164,6 +164,29 @@ def test_union_labels_and_pair_counts():
     assert connected_pairs(np.array([[0, 0, 0, 3, 3], [0, 1, 2, 3, 4]])).tolist() == [4, 0]
 
 
+@settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(1, 40), data=st.data())
+def test_station_labels_equal_networkx_components(n, data):
+    """Union-find labels against networkx components (label = smallest member), self-loops and repeats included."""
+    m = data.draw(st.integers(0, 3 * n))
+    a = np.array(data.draw(st.lists(st.integers(0, n - 1), min_size=m, max_size=m)), np.int32)
+    b = np.array(data.draw(st.lists(st.integers(0, n - 1), min_size=m, max_size=m)), np.int32)
+    g = nx.Graph()
+    g.add_nodes_from(range(n))
+    g.add_edges_from(zip(a.tolist(), b.tolist()))
+    want = np.empty(n, np.int64)
+    for comp in nx.connected_components(g):
+        want[list(comp)] = min(comp)
+    got = station_labels(n, a, b)
+    assert got.dtype == np.int64 and got.tolist() == want.tolist()
+
+
+@pytest.mark.parametrize("a, b", [([0, 5], [1, 2]), ([-1], [0]), ([0, 1], [2])])
+def test_station_labels_refuses_bad_end_points(a, b):
+    with pytest.raises(ValueError, match="end points"):
+        station_labels(5, np.array(a), np.array(b))
+
+
 @pytest.mark.parametrize("call, key", [
     (lambda q: q.city_set(["Atlantis", "London"]), "cities"),
     (lambda q: q.city_set(["London", "london"]), "cities"),

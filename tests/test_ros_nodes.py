@@ -329,6 +329,75 @@ def test_connectivity_holds_skipped_epochs_and_ignores_stale_ones(rclpy_context,
     assert conn.next_epoch == 4 and conn.conn.n_edges[1] == 2
 
 
+def test_connectivity_keeps_early_epochs_in_lockstep(rclpy_context, graph):
+    """Lockstep (the controller's heartbeat says so): an epoch that overtook a lost one waits for it, no hold."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+    from satqnet_ros.pipeline_watch import HEARTBEAT_TOPIC, QOS_HEARTBEAT
+
+    conn = ConnectivityNode(context=rclpy_context, parameter_overrides=_params())
+    probe = rclpy.create_node("probe", context=rclpy_context)
+    g = graph([conn, probe])
+    beat = probe.create_publisher(DiagnosticStatus, f"/satqnet/{HEARTBEAT_TOPIC}", QOS_HEARTBEAT)
+    beat_msg = DiagnosticStatus(name="controller_node", hardware_id="test",
+                                values=[KeyValue(key="mode", value="lockstep")])
+    beat_timer = probe.create_timer(0.05, lambda: beat.publish(beat_msg))
+    assert g.until(lambda: conn.controller_mode == "lockstep")
+    probe.destroy_timer(beat_timer)
+    pub = probe.create_publisher(PointCloud2, "/satqnet/edges", common.QOS_EPOCH)
+    rows = {}
+    probe.create_subscription(Metrics, "/satqnet/metrics", lambda m: rows.setdefault(m.k, m), common.QOS_TABLE)
+    sim = messages.SimTime.from_config(conn.cfg)
+
+    def edges(n):  # epoch with n edges 0-1, 1-2, ... (satellite 4, rate 10 Hz)
+        t = np.zeros(n, messages.EDGE_DTYPE)
+        t["station_a"], t["station_b"], t["satellite"], t["rate_hz"] = np.arange(n), np.arange(n) + 1, 4, 10.0
+        return t
+
+    def send_until(k, table, done):
+        msg = messages.to_cloud(table, sim.stamp(k))
+        timer = probe.create_timer(0.05, lambda: pub.publish(msg))
+        assert g.until(done)
+        probe.destroy_timer(timer)
+
+    send_until(0, edges(1), lambda: 0 in rows)
+    send_until(3, edges(3), lambda: 3 in conn._early)  # epochs 1 and 2 lost on the way: 3 waits
+    send_until(2, edges(2), lambda: 2 in conn._early)
+    g.until(lambda: False, timeout_s=0.3)
+    assert conn.next_epoch == 1 and sorted(rows) == [0] and conn.held == 0
+    send_until(1, edges(5), lambda: 3 in rows)  # the lost epoch comes again: 1, 2, 3 go out in order
+    assert conn.next_epoch == 4 and conn.held == 0 and not conn._early
+    assert [rows[k].n_edges for k in range(4)] == [1, 5, 2, 3]
+    assert not any(rows[k].held for k in range(4))
+
+
+@pytest.mark.parametrize("window", [1, 3])
+def test_lockstep_window_bounds_the_epochs_in_flight(rclpy_context, graph, batch, tmp_path, window):
+    """A clock goes out only while fewer than lockstep_window epochs await their metrics; the batch summary."""
+    import rclpy
+
+    ctl = ControllerNode(context=rclpy_context, parameter_overrides=_params(
+        {"out_dir": str(tmp_path / "run"), "lookahead_s": 30.0, "lockstep_window": window}, sim_time=False))
+    in_flight = []
+    publish = ctl._publish_epoch
+
+    def counted(k):
+        in_flight.append(k - ctl._answered)  # epochs awaited once k is out
+        assert ctl.got_metrics[:ctl._answered + 1].all()  # everything up to the frontier is in
+        publish(k)
+
+    ctl._publish_epoch = counted
+    probe = rclpy.create_node("probe", context=rclpy_context)
+    g = graph(_pipeline(rclpy_context) + [ctl, probe])
+    assert g.until(lambda: ctl.done.done())
+    assert ctl.done.result() == 0
+    assert same_summary(ctl.summary, batch["summary"])
+    assert ctl.summary["timing"]["dropped_epochs"] == 0
+    assert len(in_flight) == ctl.n_epochs  # each epoch once (no resend, no re-drive here)
+    assert max(in_flight) == window and min(in_flight) >= 1
+
+
 def test_realtime_mode_paces_and_accounts_for_drops(rclpy_context, graph, batch, tmp_path):
     ctl = ControllerNode(context=rclpy_context, parameter_overrides=_params(
         {"mode": "realtime", "real_time_factor": 60.0, "out_dir": str(tmp_path / "run"),

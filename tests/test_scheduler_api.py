@@ -43,7 +43,7 @@ from satqnet_ros.connectivity_node import ConnectivityNode  # noqa: E402
 from satqnet_ros.controller_node import ControllerNode  # noqa: E402
 from satqnet_ros.link_service_node import LinkServiceNode  # noqa: E402
 from satqnet_ros.orbit_node import OrbitNode  # noqa: E402
-from satqnet_ros.scheduler_api import QOS_SERVICE  # noqa: E402
+from satqnet_ros.scheduler_api import QOS_FEEDBACK, QOS_SERVICE  # noqa: E402
 
 QCFG = ["time.horizon_s=120", "constellation.planes=24", "constellation.sats_per_plane=20",
         "analysis.windows_s=[1, 10, 60]"]
@@ -288,7 +288,8 @@ def test_await_connectivity_feedback_result_cancel_and_several_goals(twin, batch
     sc, q = batch["scenario"], batch["engine"]
     names = q.city_names
     finite, never = _pairs(batch)
-    client = ActionClient(t.probe, AwaitConnectivity, f"{NS}/await_connectivity")
+    client = ActionClient(t.probe, AwaitConnectivity, f"{NS}/await_connectivity",
+                          feedback_sub_qos_profile=QOS_FEEDBACK)
     assert t.until(lambda: client.server_is_ready())
     feedback = {}
 
@@ -376,7 +377,8 @@ def test_services_and_action_under_the_events_executor(rclpy_context, tmp_path, 
         q, names = batch["engine"], batch["engine"].city_names
         (a, b), = _pairs(batch)[0][:1]
         qw = probe.create_client(QueryWait, f"{NS}/query_wait", qos_profile=QOS_SERVICE)
-        client = ActionClient(probe, AwaitConnectivity, f"{NS}/await_connectivity")
+        client = ActionClient(probe, AwaitConnectivity, f"{NS}/await_connectivity",
+                              feedback_sub_qos_profile=QOS_FEEDBACK)
         assert spin_until(ex, lambda: qw.service_is_ready() and client.server_is_ready(), DEADLINE_S)
         f = qw.call_async(_wait_request([names[a], names[b]]))
         assert spin_until(ex, f.done, DEADLINE_S)

@@ -66,6 +66,7 @@ __all__ = [
     "VisibilityCache",
     "EdgeBuffers",
     "pairs_per_satellite",
+    "component_labels",
     "visible_pairs",
     "link_args",
     "StationArgs",
@@ -1163,6 +1164,28 @@ def _find(parent, x):
         parent[x] = parent[parent[x]]
         x = parent[x]
     return x
+
+
+@njit(cache=True)
+def component_labels(n, a, b, out):
+    """Component label of every station into ``out``: the smallest station index of its component.
+
+    Union-find over the edges (a[i], b[i]) with the smaller root kept as the
+    root, so each root is its component's smallest index; O(N + E alpha(N)).
+    ``out`` (N,) int64 doubles as the parent array.
+    """
+    for i in range(n):
+        out[i] = i
+    for i in range(a.shape[0]):
+        ra = _find(out, a[i])
+        rb = _find(out, b[i])
+        if ra < rb:
+            out[rb] = ra
+        elif rb < ra:
+            out[ra] = rb
+    for i in range(n):
+        out[i] = out[out[i]]  # roots precede their members: one hop suffices after the pass in index order
+    return out
 
 
 @njit(cache=True)

@@ -35,11 +35,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import breadth_first_order, connected_components
+from scipy.sparse.csgraph import breadth_first_order
 
 from .engine import BATCH_BLOCK_EPOCHS, LinkService
 from .errors import ConfigError
 from .graph import required_count
+from .kernels import component_labels
 from .streaming import Forecaster
 
 __all__ = ["PATH_METRICS", "QueryError", "WaitAnswer", "Path", "QueryEngine", "station_labels", "union_labels",
@@ -101,18 +102,25 @@ def station_labels(n_stations, a, b):
     -------
     (N,) int64 array
 
+    Raises
+    ------
+    ValueError
+        An end point outside 0..N-1.
+
     Notes
     -----
-    O(N + E) (scipy's connected_components, which numbers components in the
-    order of their smallest node).
+    O(N + E alpha(N)): one union-find pass (:func:`satqnet_core.kernels.component_labels`);
+    equal to scipy's ``connected_components`` relabelled by smallest node (tested).
     """
     n = int(n_stations)
-    if n == 0:
-        return np.zeros(0, np.int64)
-    g = coo_matrix((np.ones(len(a), np.int8), (np.asarray(a), np.asarray(b))), shape=(n, n)).tocsr()
-    _, comp = connected_components(g, directed=False)
-    _, first = np.unique(comp, return_index=True)
-    return first[comp].astype(np.int64)
+    a = np.asarray(a)
+    b = np.asarray(b)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"edge end points a, b: shapes {a.shape} and {b.shape}, need equal 1-D")
+    if a.shape[0] and (min(int(a.min()), int(b.min())) < 0 or max(int(a.max()), int(b.max())) >= n):
+        raise ValueError(f"edge end points outside the {n} stations 0..{n - 1}")
+    return component_labels(n, a.astype(np.int64, copy=False), b.astype(np.int64, copy=False),
+                            np.empty(n, np.int64))
 
 
 def union_labels(labels):
@@ -247,6 +255,7 @@ class QueryEngine:
         self._block = (-1, None)
         self.forecaster = forecaster if forecaster is not None else Forecaster(scenario)
         self.forecaster.edge_hooks.append(self._on_edges)
+        station_labels(1, np.zeros(0, np.int64), np.zeros(0, np.int64))  # load the kernel now, not on epoch 0
 
     # ------------------------------------------------------------ parsing
 

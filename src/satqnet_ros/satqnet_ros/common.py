@@ -46,9 +46,12 @@ __all__ = [
     "normalize_namespace",
     "clock_topic",
     "namespace_ros_args",
+    "EPOCH_QUEUE_DEPTH",
+    "LOCKSTEP_WINDOW_DEFAULT",
     "QOS_CLOCK",
     "QOS_CLOCK_SUB",
     "QOS_EPOCH",
+    "QOS_LATEST",
     "QOS_TABLE",
     "QOS_RESULTS",
     "QOS_LATCHED",
@@ -131,15 +134,28 @@ def namespace_ros_args(namespace, with_ns=True):
         out += ["-r", f"/clock:={clock}"]
     return out
 
-# /clock is published reliable keep-last(1) and read best-effort keep-last(1),
-# like rclcpp's ClockQoS: our subscribers then also match best-effort clock
-# sources (rosbag2, simulators), and TimeSource subscribers match us. A
-# clock lost in lockstep is sent again after resend_timeout_s.
-QOS_CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
-QOS_CLOCK_SUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-# Per-epoch bulk tables (satellites, edges): keep-last(1) so a stage that
-# falls behind in realtime mode skips to the newest epoch instead of queueing.
-QOS_EPOCH = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+# Lockstep keeps up to ``lockstep_window`` epochs in the pipeline at once
+# (controller parameter, default LOCKSTEP_WINDOW_DEFAULT); every per-epoch
+# queue (/clock, satellites, edges) holds EPOCH_QUEUE_DEPTH messages, so no
+# epoch of a full window is ever overwritten in a reader's queue.
+EPOCH_QUEUE_DEPTH = 16
+LOCKSTEP_WINDOW_DEFAULT = 8
+# /clock is published reliable and read best-effort, keep-last, like rclcpp's
+# ClockQoS: our subscribers then also match best-effort clock sources
+# (rosbag2, simulators), and TimeSource subscribers match us. A clock lost in
+# lockstep is sent again after resend_timeout_s (the connectivity node keeps
+# the later epochs until the lost one has come through).
+QOS_CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=EPOCH_QUEUE_DEPTH,
+                       reliability=ReliabilityPolicy.RELIABLE)
+QOS_CLOCK_SUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=EPOCH_QUEUE_DEPTH,
+                           reliability=ReliabilityPolicy.BEST_EFFORT)
+# Per-epoch bulk tables (satellites, edges): keep-last(EPOCH_QUEUE_DEPTH), so
+# a full lockstep window queues, and a stage that falls further behind in
+# realtime mode skips to the newest epochs instead of queueing without bound.
+QOS_EPOCH = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=EPOCH_QUEUE_DEPTH,
+                       reliability=ReliabilityPolicy.RELIABLE)
+# Readers that want the newest epoch only (viz): keep-last(1).
+QOS_LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
 # Result tables (metrics, windows, accumulation, waits): nothing may be lost
 # (the controller rebuilds the trace from them), so a deep reliable history.
 QOS_TABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)

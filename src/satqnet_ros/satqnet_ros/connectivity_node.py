@@ -14,10 +14,16 @@ Edge lists are pushed strictly in epoch order, each epoch once:
 - ``k < next``: a duplicate, never counted again; if it is the last epoch
   pushed, the three messages of that epoch are published again (a resent
   clock in lockstep must get an answer);
-- ``k > next`` (an upstream stage skipped epochs, realtime mode): the missing
-  epochs are filled with the last edge list pushed (zero-order hold) and
-  flagged ``held = 1`` in their metrics rows; before epoch 0 of a run has been
-  pushed, later epochs are ignored (stale messages of a reset run).
+- ``k > next`` while the controller runs in lockstep (its heartbeat says so):
+  an epoch that overtook a lost or re-sent one (several epochs are in flight
+  at once, controller parameter ``lockstep_window``); it is kept (up to
+  :data:`MAX_EARLY_EPOCHS`) and pushed as soon as the epochs before it have
+  come through, so the results do not depend on what was lost;
+- ``k > next`` otherwise (an upstream stage skipped epochs, realtime mode):
+  the missing epochs are filled with the last edge list pushed (zero-order
+  hold) and flagged ``held = 1`` in their metrics rows;
+- before epoch 0 of a run has been pushed, later epochs are ignored (stale
+  messages of a reset run).
 
 ``~/reset`` (std_srvs/Trigger) forgets every epoch; the controller calls it
 from its own ``~/reset``.
@@ -25,6 +31,7 @@ from its own ``~/reset``.
 
 import numpy as np
 from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 
@@ -38,9 +45,13 @@ from .typed_messages import components_msg, metrics_msg
 from .messages import (ACCUMULATION_DTYPE, CRITERION_CODE, EDGE_DTYPE, WINDOW_DTYPE, MessageError, SimTime,
                        from_cloud, metrics_dtype, to_cloud, up_field_name)
 from .integrity import Counters, PublisherPin, check_edge_rows
-from .pipeline_watch import Heartbeat, startup_line
+from .pipeline_watch import HEARTBEAT_TOPIC, QOS_HEARTBEAT, Heartbeat, controller_mode, startup_line
 
-__all__ = ["ConnectivityNode", "main"]
+__all__ = ["ConnectivityNode", "MAX_EARLY_EPOCHS", "main"]
+
+# lockstep: epochs kept that arrived before the ones they follow (4 full windows; more are dropped
+# and come again with the controller's resend)
+MAX_EARLY_EPOCHS = 4 * common.EPOCH_QUEUE_DEPTH
 
 
 class ConnectivityNode(Node):
@@ -58,6 +69,7 @@ class ConnectivityNode(Node):
         self.sim = SimTime.from_config(self.cfg)
         self.conn = Connectivity.from_scenario(self.scenario)
         self.conn.push(EdgeList.empty())  # loads the numba kernels now; _clear() resets the forest
+        station_labels(1, np.zeros(0, np.int64), np.zeros(0, np.int64))
         f = self.conn.forest
         self.n_epochs = self.scenario.n_epochs
         self.window_s = f.windows_n.astype(np.float64) * self.scenario.step_s
@@ -78,6 +90,8 @@ class ConnectivityNode(Node):
         self._windows_pub = self.create_publisher(PointCloud2, "metrics/windows", common.QOS_RESULTS)
         self._accum_pub = self.create_publisher(PointCloud2, "metrics/accumulation", common.QOS_RESULTS)
         self._sub = self.create_subscription(PointCloud2, "edges", self._on_edges, common.QOS_EPOCH)
+        self.controller_mode = None  # from the controller's heartbeats
+        self._beat_sub = self.create_subscription(DiagnosticStatus, HEARTBEAT_TOPIC, self._on_beat, QOS_HEARTBEAT)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag = common.Diagnostics(self, self._diagnostics)
         self.integrity = Counters()
@@ -93,6 +107,7 @@ class ConnectivityNode(Node):
         self._acc_ptr = np.zeros(2 * len(self.thresholds), np.int64)
         self._last_edges = EdgeList.empty()
         self._last_msgs = None
+        self._early = {}  # lockstep: epoch -> EdgeList that arrived before epoch next
         self.duplicates = 0
         self.held = 0
         self.stale = 0
@@ -101,6 +116,11 @@ class ConnectivityNode(Node):
     @property
     def next_epoch(self):
         return self.conn.next_epoch
+
+    def _on_beat(self, msg):
+        mode = controller_mode(msg)
+        if mode is not None:
+            self.controller_mode = mode
 
     def _on_reset(self, request, response):
         self._clear()
@@ -131,18 +151,28 @@ class ConnectivityNode(Node):
                                   self._last_msgs):
                     pub.publish(m)
             return
+        edges = EdgeList(rows["station_a"].astype(np.int32), rows["station_b"].astype(np.int32),
+                         rows["satellite"].astype(np.int32), np.ascontiguousarray(rows["rate_hz"]))
         if k > nxt:
             if nxt == 0:
                 self.stale += 1
+                return
+            if self.controller_mode == "lockstep":
+                if len(self._early) < MAX_EARLY_EPOCHS or k in self._early:
+                    self._early[k] = edges
                 return
             self.get_logger().warn(f"epochs {nxt}..{k - 1} missing upstream: held at epoch {nxt - 1}'s edges",
                                    throttle_duration_sec=5.0)
             for _ in range(nxt, k):
                 self.held += 1
                 self._push(self._last_edges, held=True)
-        edges = EdgeList(rows["station_a"].astype(np.int32), rows["station_b"].astype(np.int32),
-                         rows["satellite"].astype(np.int32), np.ascontiguousarray(rows["rate_hz"]))
         self._push(edges, held=False)
+        while self._early:  # epochs that came early, now in order
+            for j in [j for j in self._early if j < self.next_epoch]:
+                del self._early[j]
+            if self.next_epoch not in self._early:
+                break
+            self._push(self._early.pop(self.next_epoch), held=False)
 
     def _push(self, edges, held):
         m = self.conn.push(edges)

@@ -2,11 +2,15 @@
 
 Modes (parameter ``mode``):
 
-- ``lockstep`` (default): publishes /clock for epoch k+1 only once the
-  ``metrics`` row of epoch k has arrived, so no epoch is ever skipped; when
-  none arrives within ``resend_timeout_s`` the current clock is published
-  again (a restarted pipeline node picks it up; the connectivity node never
-  counts an epoch twice);
+- ``lockstep`` (default): publishes /clock for epoch k only once the
+  ``metrics`` row of epoch k - ``lockstep_window`` has arrived, so no epoch
+  is ever skipped and at most ``lockstep_window`` epochs are in the pipeline
+  at once (1 = strictly one epoch at a time; more lets the four stages work
+  on consecutive epochs in parallel, with the same results: every stage
+  handles its epochs in order and the connectivity node pushes them in
+  order). When no metrics arrive within ``resend_timeout_s`` the clocks of
+  the epochs in flight are published again (a restarted pipeline node picks
+  them up; the connectivity node never counts an epoch twice);
 - ``realtime``: after epoch 0 has gone through the pipeline, epoch k is
   published at wall time k*dt/real_time_factor; stages that fall behind skip
   to the newest epoch and the connectivity node holds the skipped ones
@@ -81,6 +85,8 @@ class ControllerNode(Node):
             "lockstep | realtime | external; read at startup", read_only=True))
         self.declare_parameter("real_time_factor", 1.0, common.float_range(
             1e-3, 1e6, "realtime mode: sim seconds per wall second"))
+        self.declare_parameter("lockstep_window", common.LOCKSTEP_WINDOW_DEFAULT, common.int_range(
+            1, common.EPOCH_QUEUE_DEPTH, "lockstep mode: epochs in the pipeline at once (1 = one at a time)"))
         self.declare_parameter("resend_timeout_s", 2.0, common.float_range(
             0.01, 3600.0, "wall seconds without the metrics of the current epoch before /clock is sent again"))
         self.declare_parameter("lookahead_s", 600.0, common.float_range(
@@ -168,7 +174,7 @@ class ControllerNode(Node):
         self.epoch_hooks = []  # called with k whenever sim time moves to epoch k
         self.scheduler = scheduler_api.attach(self)
         self._start_run()
-        self._heartbeat = Heartbeat(self, self.cfg, lambda: self.k_pub)
+        self._heartbeat = Heartbeat(self, self.cfg, lambda: self.k_pub, info={"mode": self.mode})
         startup_line(self, self.cfg, f"{self.mode} mode, {self.n_epochs} epochs of {self.step_s:g} s"
                      + (" (paused)" if self.paused else ""))
 
@@ -188,7 +194,7 @@ class ControllerNode(Node):
 
     def _start_run(self):
         self.k_pub = -1
-        self._answered = -1  # the last published epoch whose metrics came back after it went out
+        self._answered = -1  # the last published epoch whose metrics came back after it went out (in order)
         self._t_pub = 0.0
         self.collector.reset()
         if self.forecaster is not None:
@@ -199,6 +205,7 @@ class ControllerNode(Node):
         self.clock_skips = 0
         self.rejected = 0
         self.current_k = -1
+        self._hooked = -1  # the last epoch whose epoch_hooks ran
         self.finished = False
         self._rt_started = False
         self._t_last_metrics = None
@@ -250,13 +257,12 @@ class ControllerNode(Node):
         self._t_pub = time.monotonic()
 
     def _on_epoch(self, k):
-        """Sim time is now epoch k: forecast from it."""
-        self.current_k = k
+        """Epoch k's clock went out: forecast from it (and, but in lockstep, sim time is now k)."""
         self._ensure_run_dir()
         if k <= self._redrive_until:
             return  # a re-driven epoch had its hooks and its forecast the first time
-        for hook in self.epoch_hooks:
-            hook(k)
+        if self.mode != "lockstep":
+            self._now(k)
         if self.forecaster is None:
             return
         dt = self.step_s
@@ -267,6 +273,20 @@ class ControllerNode(Node):
         self._forecast_pub.publish(forecast_msg(
             k, np.repeat(codes, len(self.thresholds)), np.tile(self.thresholds, len(codes)),
             np.concatenate([w[ci] for ci in codes]), horizon_s, self.sim.stamp(k)))
+
+    def _now(self, k):
+        """Sim time moves to epoch k: the scheduler's "now" and its per-epoch hooks (each epoch once, in order).
+
+        In lockstep that is when the metrics of k are in (the clocks of up to
+        ``lockstep_window`` - 1 later epochs may be out already, feeding the
+        pipeline); otherwise when k's clock goes out.
+        """
+        first = self._hooked + 1 if self.mode == "lockstep" else k
+        for j in range(first, k + 1):
+            self.current_k = j
+            for hook in self.epoch_hooks:
+                hook(j)
+        self._hooked = max(self._hooked, k)
 
     def _on_external_clock(self, msg):
         try:
@@ -348,13 +368,11 @@ class ControllerNode(Node):
                                    f"epochs {e}..{self.k_pub} (the results already in are kept)")
             self.redrives += 1
             self._redrive_until = max(self._redrive_until, self.k_pub)
-            if self.paused or self._refused:
-                self.k_pub = self._answered = e - 1
-            else:
-                self._publish_epoch(e)
+            self.k_pub = self._answered = e - 1
+            if not (self.paused or self._refused):
+                self._fill_window()
         elif self._answered != self.k_pub and not self.paused:
-            self._clock_pub.publish(self.sim.clock(self.k_pub))
-            self._t_pub = time.monotonic()
+            self._resend_in_flight()
 
     def _tick(self):
         for pin in self._pins:
@@ -370,7 +388,10 @@ class ControllerNode(Node):
         now = time.monotonic()
         if self.k_pub < 0:
             if not self.paused and self._pipeline_ready():
-                self._publish_epoch(0)
+                if self.mode == "lockstep":
+                    self._fill_window()
+                else:
+                    self._publish_epoch(0)
             return
         if self._refused:
             if not self.watch.mismatched():
@@ -384,10 +405,11 @@ class ControllerNode(Node):
             self.resends += 1
             problems = self.watch.problems(self.k_pub, self._stale_s())
             self._watch_text = "; ".join(problems)
-            self.get_logger().warn(f"no metrics for epoch {self.k_pub} in {now - self._t_pub:.1f} s: "
+            first = self._answered + 1 if self.mode == "lockstep" else self.k_pub
+            epochs = f"epoch {first}" if first == self.k_pub else f"epochs {first}..{self.k_pub}"
+            self.get_logger().warn(f"no metrics for {epochs} in {now - self._t_pub:.1f} s: "
                                    f"{self._watch_text or 'every stage is up'}; sending /clock again")
-            self._clock_pub.publish(self.sim.clock(self.k_pub))
-            self._t_pub = now
+            self._resend_in_flight()
         self._check_finish()
 
     def _realtime_tick(self):
@@ -417,9 +439,22 @@ class ControllerNode(Node):
             self._report(self.watch.mismatched(), 0.0)
             return
         if self.mode == "lockstep":
-            self._publish_epoch(self.k_pub + 1)
+            self._fill_window()
         elif self.mode == "realtime" and not self._rt_started:
             self._start_realtime()
+
+    def _fill_window(self):
+        """Lockstep: publish the next epochs until ``lockstep_window`` of them are in flight."""
+        last = min(self.n_epochs - 1, self._answered + int(self.get_parameter("lockstep_window").value))
+        while self.k_pub < last:
+            self._publish_epoch(self.k_pub + 1)
+
+    def _resend_in_flight(self):
+        """Publish the clocks of the epochs whose metrics are awaited again, in order (lockstep: all in flight)."""
+        first = self._answered + 1 if self.mode == "lockstep" else self.k_pub
+        for k in range(max(first, 0), self.k_pub + 1):
+            self._clock_pub.publish(self.sim.clock(k))
+        self._t_pub = time.monotonic()
 
     # ---------------------------------------------------------------- results
 
@@ -446,7 +481,12 @@ class ControllerNode(Node):
             self._t_last_metrics = time.monotonic()
             if self._t_first_metrics is None:
                 self._t_first_metrics = self._t_last_metrics
-        if k == self.k_pub:
+        if self.mode == "lockstep" and self._answered < k <= self.k_pub:
+            # the connectivity node answers in epoch order: every epoch up to k is in
+            self._answered = k
+            self._now(k)
+            self._advance()
+        elif k == self.k_pub:
             self._answered = k
             self._advance()
         self._check_finish()

@@ -69,8 +69,8 @@ def parameter_error_text(exc):
 # that node then ignores as ROS does; a name no satqnet node declares is a typo.
 TWIN_NODE_PARAMETERS = frozenset({
     "block_epochs",
-    "mode", "real_time_factor", "resend_timeout_s", "lookahead_s", "forecast", "start_paused", "write_run_dir",
-    "out_dir", "shutdown_when_done", "finish_timeout_s", "wait_for_pipeline", "connectivity_node",
+    "mode", "real_time_factor", "lockstep_window", "resend_timeout_s", "lookahead_s", "forecast", "start_paused",
+    "write_run_dir", "out_dir", "shutdown_when_done", "finish_timeout_s", "wait_for_pipeline", "connectivity_node",
     "wait_for_subscribers", "interval_s", "criterion",
 })
 

@@ -5,8 +5,10 @@ namespace) every :data:`HEARTBEAT_PERIOD_S` of wall time and once at start:
 a ``diagnostic_msgs/DiagnosticStatus`` whose ``name`` is the stage (node
 name), ``hardware_id`` an id of this process's instance of the node, and
 whose values carry the ``config_hash`` (of the resolved simulation config),
-``epoch`` (the last epoch the stage finished, -1 before the first) and the
-stage's integrity counters (:mod:`satqnet_ros.integrity`).
+``epoch`` (the last epoch the stage finished, -1 before the first), the
+stage's integrity counters (:mod:`satqnet_ros.integrity`) and, from the
+controller, its ``mode`` (the connectivity node reads it: in lockstep an
+epoch that arrives early waits for the missing ones, :func:`controller_mode`).
 
 The controller keeps the latest heartbeat of each pipeline stage
 (:class:`PipelineWatch`) and, when the current epoch does not come back in
@@ -32,7 +34,7 @@ from .common import WallTimer
 from .integrity import COUNTER_KEYS
 
 __all__ = ["HEARTBEAT_TOPIC", "HEARTBEAT_PERIOD_S", "STAGES", "QOS_HEARTBEAT", "Heartbeat", "StageState",
-           "PipelineWatch", "ClockWatch", "startup_line", "missing_subscribers"]
+           "PipelineWatch", "ClockWatch", "startup_line", "missing_subscribers", "controller_mode"]
 
 HEARTBEAT_TOPIC = "pipeline/heartbeat"
 HEARTBEAT_PERIOD_S = 0.25
@@ -59,12 +61,15 @@ class Heartbeat:
     counters : callable, optional
         ``counters() -> dict``: integrity counters (``held``, ``rejected``,
         ``duplicates``, ``forged``: ints; ``foreign``: list of str).
+    info : dict, optional
+        Constant string values sent with every beat (the controller's ``mode``).
     """
 
-    def __init__(self, node, cfg, epoch, counters=None):
+    def __init__(self, node, cfg, epoch, counters=None, info=None):
         self._node = node
         self._epoch = epoch
         self._counters = counters
+        self._info = [KeyValue(key=str(k), value=str(v)) for k, v in (info or {}).items()]
         self.config_hash = config_hash(cfg)
         self.instance = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
         self._pub = node.create_publisher(DiagnosticStatus, HEARTBEAT_TOPIC, QOS_HEARTBEAT)
@@ -78,7 +83,15 @@ class Heartbeat:
                      KeyValue(key="epoch", value=str(int(self._epoch())))]
         for key, value in (self._counters() if self._counters is not None else {}).items():
             st.values.append(KeyValue(key=key, value="\n".join(value) if key == "foreign" else str(int(value))))
+        st.values.extend(self._info)
         self._pub.publish(st)
+
+
+def controller_mode(msg):
+    """The ``mode`` a controller heartbeat carries (None: not the controller's, or no mode)."""
+    if msg.name != "controller_node":
+        return None
+    return next((kv.value for kv in msg.values if kv.key == "mode"), None)
 
 
 class StageState:

@@ -45,12 +45,15 @@ from satqnet_core.queries import QueryEngine, QueryError
 from . import common
 from .typed_messages import cities_msg
 
-__all__ = ["QOS_SERVICE", "EXACT_PATH_CITIES", "SchedulerApi", "attach"]
+__all__ = ["QOS_SERVICE", "QOS_FEEDBACK", "EXACT_PATH_CITIES", "SchedulerApi", "attach"]
 
 EXACT_PATH_CITIES = 12  # goals over more cities get their paths from one spanning forest (pair_paths)
 
 # Requests are kept 100 deep (rclpy's default is 10): a scheduler may have many in flight.
 QOS_SERVICE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+# ~/await_connectivity feedback: one message per goal per epoch, and in lockstep the epochs come as fast as the
+# pipeline; a client that wants every one subscribes with this profile too (rclpy's default keeps 10).
+QOS_FEEDBACK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def attach(node):
@@ -86,7 +89,7 @@ class SchedulerApi:
         node.create_service(GetPath, "~/get_path", self._on_get_path, qos_profile=QOS_SERVICE)
         self._action = ActionServer(node, AwaitConnectivity, "~/await_connectivity",
                                     execute_callback=self._execute, goal_callback=self._on_goal,
-                                    cancel_callback=self._on_cancel)
+                                    cancel_callback=self._on_cancel, feedback_pub_qos_profile=QOS_FEEDBACK)
         node.epoch_hooks.append(self._on_epoch)
 
     # ---------------------------------------------------------------- time

@@ -81,8 +81,8 @@ class VizNode(Node):
 
         self._pub = self.create_publisher(MarkerArray, "markers", QOS_MARKERS)
         # raw: a callback keeps the bytes; only the epoch drawn is ever deserialized
-        self.create_subscription(PointCloud2, "satellites", self._on_sats, common.QOS_EPOCH, raw=True)
-        self.create_subscription(PointCloud2, "edges", self._on_edges, common.QOS_EPOCH, raw=True)
+        self.create_subscription(PointCloud2, "satellites", self._on_sats, common.QOS_LATEST, raw=True)
+        self.create_subscription(PointCloud2, "edges", self._on_edges, common.QOS_LATEST, raw=True)
         self.create_subscription(PointCloud2, "ground_stations", self._on_stations, common.QOS_LATCHED)
         self._timer = common.WallTimer.create(self, 1.0 / float(self.get_parameter("rate_hz").value), self.draw)
         self._diag = common.Diagnostics(self, self._diagnostics)
