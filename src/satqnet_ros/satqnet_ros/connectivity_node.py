@@ -108,6 +108,7 @@ class ConnectivityNode(Node):
         self._last_edges = EdgeList.empty()
         self._last_msgs = None
         self._early = {}  # lockstep: epoch -> EdgeList that arrived before epoch next
+        self.early = 0  # epochs kept that way (each waited for a lost or re-sent one)
         self.duplicates = 0
         self.held = 0
         self.stale = 0
@@ -160,6 +161,7 @@ class ConnectivityNode(Node):
             if self.controller_mode == "lockstep":
                 if len(self._early) < MAX_EARLY_EPOCHS or k in self._early:
                     self._early[k] = edges
+                    self.early += 1
                 return
             self.get_logger().warn(f"epochs {nxt}..{k - 1} missing upstream: held at epoch {nxt - 1}'s edges",
                                    throttle_duration_sec=5.0)
@@ -249,7 +251,8 @@ class ConnectivityNode(Node):
         level = common.WARN if (self.rejected or self.held) else common.OK
         return level, f"{self.next_epoch}/{self.n_epochs} epochs", {
             "epochs": self.next_epoch, "duplicates_ignored": self.duplicates, "held_epochs": self.held,
-            "stale_ignored": self.stale, "rejected": self.rejected}
+            "stale_ignored": self.stale, "rejected": self.rejected,
+            "early_kept": self.early}
 
 
 def main(args=None):

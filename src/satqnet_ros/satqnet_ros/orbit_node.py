@@ -62,6 +62,7 @@ class OrbitNode(Node):
         self._pos = None
         self.published = 0
         self.rejected = 0
+        self.clock_gaps = 0
         self.last_k = -1
 
         self._pub = self.create_publisher(PointCloud2, "satellites", common.QOS_EPOCH)
@@ -103,6 +104,8 @@ class OrbitNode(Node):
             self.get_logger().warn(f"/clock epoch {k} outside the trace 0..{self.n_epochs - 1}: ignored",
                                    throttle_duration_sec=5.0)
             return
+        if k > self.last_k + 1 >= 1:
+            self.clock_gaps += 1  # epochs between last_k and k never came (lost, or skipped in realtime)
         t = set_ecef_m(self._table, self.positions_ecef_m(k))
         self._pub.publish(to_cloud(t, self.sim.stamp(k)))
         self.published += 1
@@ -111,6 +114,7 @@ class OrbitNode(Node):
     def _diagnostics(self):
         level = common.WARN if (self.rejected or self._clock_watch.problem) else common.OK
         values = {"epoch": self.last_k, "published": self.published, "rejected_clock": self.rejected,
+                  "clock_gaps": self.clock_gaps,
                   "satellites": self.scenario.n_satellites}
         return level, self._clock_watch.problem or f"epoch {self.last_k}", values
 
