@@ -316,6 +316,7 @@ def test_bench_functions_run_on_tiny_cases(tmp_path):
     ref = bench.reference_comparison(epochs=4, planes=6, sats_per_plane=5, d_eq_km=2500.0)
     assert ref["identical"] is True
     assert ref["reference_ms_per_epoch"] > 0 and ref["fast_ms_per_epoch"] > 0
+    assert ref["fast_epochs"] == 80 and ref["speedup"] > 0 and ref["speedup_short"] > 0  # 20 x 4 epochs, steady
     rows = bench.scaling_table(n_sats=(60,), n_stations=(40, 90), epochs=3)
     assert [r["n_stations_target"] for r in rows] == [40, 90]
     assert all(r["epochs_per_s"] > 0 and r["visible_pairs_per_epoch"] >= 0 for r in rows)

@@ -75,6 +75,8 @@ SATGENPY_S_PER_PAIR_EPOCH = 1.6e-5  # recorded figure for satgenpy (not installe
 VISIBILITY_SPEEDUP_TARGET = 1.0e4
 # "no more than": the longest window may cost this much more than the 10 s one (timing noise)
 WINDOW_COST_TOLERANCE = 1.10
+# issue 13: the dense numpy reference pass over satellites x stations (and networkx metrics) against the engine
+REFERENCE_SPEEDUP_MIN = 1000.0
 THREAD_RATIO_TARGET = 1.8  # engine wall time, 1 thread / 2 threads, same run (issue 13)
 # the paper's service family on one geometry: BPC T = 2, MPC T = 3..7
 FUSION_VARIANTS = (("service.policy=bpc", "service.terminals=2"),) + tuple(
@@ -357,27 +359,46 @@ def run_target_isolated(cfg, n_epochs=None):
     return result
 
 
-def reference_comparison(epochs=20, planes=12, sats_per_plane=10, d_eq_km=1500.0, overrides=()):
+def reference_comparison(epochs=20, planes=12, sats_per_plane=10, d_eq_km=1500.0, overrides=(), fast_epochs=None):
     """Fast engine against the simple reference path on a reduced case.
 
-    The reference: ``service.service_edges_reference`` (dense numpy, Python
-    loops) for the edges, ``graph.epoch_metrics_reference`` and
-    ``graph.window_metrics_reference`` (networkx) for the metrics. Both run
-    the same epochs; ``identical`` says whether every metric agrees.
+    The reference: ``service.service_edges_reference`` (a dense numpy pass
+    over satellites x stations per epoch, Python loops for the service sets)
+    for the edges, ``graph.epoch_metrics_reference`` and
+    ``graph.window_metrics_reference`` (networkx) for the metrics, over
+    ``epochs`` epochs; ``identical`` says whether every metric of those
+    epochs agrees with the fast engine's.
+
+    Two ratios: ``speedup_short`` times the fast engine on the same
+    ``epochs`` epochs (its run set-up, about a millisecond, included, as the
+    reference's is not), ``speedup`` its steady per-epoch cost from a run of
+    ``fast_epochs`` epochs (default 20 x ``epochs``; the reference costs the
+    same per epoch whatever the horizon, since it recomputes everything each
+    epoch).
     """
     from .engine import run_trace
     from .graph import epoch_metrics_reference, window_metrics_reference
     from .scenario import Scenario
     from .service import service_edges_reference
 
+    fast_epochs = max(int(epochs), int(fast_epochs if fast_epochs is not None else 20 * epochs))
     windows = sorted({1, min(10, epochs), epochs})
-    cfg = load_config(overrides=[f"time.horizon_s={epochs}", "analysis.windows_s=[" + ",".join(map(str, windows)) + "]",
-                                 f"constellation.planes={planes}", f"constellation.sats_per_plane={sats_per_plane}",
-                                 "ground.land=none", f"ground.d_eq_km={d_eq_km}"] + list(overrides))
-    scn = Scenario.from_config(cfg)
+
+    def config(horizon):
+        return load_config(overrides=[
+            f"time.horizon_s={horizon}", "analysis.windows_s=[" + ",".join(map(str, windows)) + "]",
+            f"constellation.planes={planes}", f"constellation.sats_per_plane={sats_per_plane}",
+            "ground.land=none", f"ground.d_eq_km={d_eq_km}"] + list(overrides))
+
+    scn = Scenario.from_config(config(epochs))
     t0 = time.perf_counter()
     trace = run_trace(scn)
     fast_s = time.perf_counter() - t0
+    long_scn = Scenario.from_config(config(fast_epochs))
+    run_trace(long_scn)  # warm (the numba cache is loaded already; the first call of a new shape allocates)
+    t0 = time.perf_counter()
+    long_trace = run_trace(long_scn)
+    fast_long_s = time.perf_counter() - t0
     st = scn.stations
     hood = "hub_nearest" if scn.hub_nearest else "satellite_nearest"
     t0 = time.perf_counter()
@@ -396,6 +417,7 @@ def reference_comparison(epochs=20, planes=12, sats_per_plane=10, d_eq_km=1500.0
     wins = [window_metrics_reference(scn.n_stations, edge_lists, scn.city_station, n) for n in trace.windows_n]
     ref_s = time.perf_counter() - t0
     total_pairs = trace.total_pairs
+    K = scn.n_epochs
     identical = (
         np.array_equal(trace.n_edges, [m["n_edges"] for m in inst])
         and np.array_equal(np.rint(trace.lcc_frac * scn.n_stations), [m["lcc_size"] for m in inst])
@@ -403,12 +425,15 @@ def reference_comparison(epochs=20, planes=12, sats_per_plane=10, d_eq_km=1500.0
         and np.allclose(trace.E, [m["E"] for m in inst], rtol=1e-12, atol=0)
         and np.allclose(trace.S, [m["S"] for m in inst], rtol=1e-12, atol=0)
         and all(np.array_equal(trace.win_pairs[i], w[0]) and np.array_equal(trace.win_lcc[i], w[1])
-                for i, w in enumerate(wins)))
-    K = scn.n_epochs
-    return {"n_satellites": scn.n_satellites, "n_stations": scn.n_stations, "epochs": K,
+                for i, w in enumerate(wins))
+        # the long run's first epochs are the same epochs (positions and edges do not depend on the horizon)
+        and np.array_equal(long_trace.n_edges[:K], trace.n_edges) and np.array_equal(long_trace.E[:K], trace.E))
+    return {"n_satellites": scn.n_satellites, "n_stations": scn.n_stations, "epochs": K, "fast_epochs": fast_epochs,
             "windows_n": [int(n) for n in trace.windows_n],
-            "fast_ms_per_epoch": 1e3 * fast_s / K, "reference_ms_per_epoch": 1e3 * ref_s / K,
-            "speedup": ref_s / fast_s, "identical": bool(identical)}
+            "fast_short_ms_per_epoch": 1e3 * fast_s / K, "fast_ms_per_epoch": 1e3 * fast_long_s / fast_epochs,
+            "reference_ms_per_epoch": 1e3 * ref_s / K,
+            "speedup_short": ref_s / fast_s, "speedup": (ref_s / K) / (fast_long_s / fast_epochs),
+            "identical": bool(identical)}
 
 
 def _walker_shell(planes, sats_per_plane, altitude_km, inclination_deg):

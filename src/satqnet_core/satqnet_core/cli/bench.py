@@ -32,8 +32,14 @@ def target_engine(cfg, args):
     ref = bench.reference_comparison(**({"epochs": 8, "planes": 8, "sats_per_plane": 8} if quick else
                                         {"epochs": 30, "planes": 12, "sats_per_plane": 12}))
     _say(f"  {ref['n_satellites']} satellites, {ref['n_stations']} stations, {ref['epochs']} epochs, windows "
-         f"{ref['windows_n']}: reference {ref['reference_ms_per_epoch']:.1f} ms/epoch, fast "
-         f"{ref['fast_ms_per_epoch']:.3f} ms/epoch -> x{ref['speedup']:.0f}; identical metrics: {ref['identical']}")
+         f"{ref['windows_n']}: reference {ref['reference_ms_per_epoch']:.1f} ms/epoch; fast "
+         f"{ref['fast_short_ms_per_epoch']:.3f} ms/epoch over the same epochs (x{ref['speedup_short']:.0f}, its set-up "
+         f"included), {ref['fast_ms_per_epoch']:.4f} ms/epoch steady over {ref['fast_epochs']} epochs "
+         f"(x{ref['speedup']:.0f}); identical metrics: {ref['identical']}")
+    rows.append(bench.target_row("dense reference pass vs fast engine, per epoch (steady)", ref["speedup"],
+                                 bench.REFERENCE_SPEEDUP_MIN, "x", ref["speedup"] >= bench.REFERENCE_SPEEDUP_MIN,
+                                 f"x{ref['speedup_short']:.0f} with the fast run's set-up in {ref['epochs']} epochs",
+                                 at_least=True))
     section["reference_comparison"] = ref
 
     n_base = 1800 if quick else None
