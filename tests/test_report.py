@@ -159,6 +159,32 @@ def test_autocorrelation_tables_by_hand():
     assert (s["tau_int_mean_s"], s["tau_int_std_s"], s["n_eff_min"], s["n_eff_max"]) == (30.0, 10.0, 2.5, 5.0)
 
 
+def test_autocorrelation_by_subset_splits_the_configurations():
+    from satqnet_core.report.envelopes import autocorrelation_by_subset
+
+    waits = pd.DataFrame({
+        "config_hash": ["x", "y", "z"], "criterion": ["city"] * 3, "window_s": [1.0] * 3,
+        "threshold": [0.5] * 3, "time.horizon_s": [100.0] * 3,
+        "down_runs.count": [4, 10, 5], "down_runs.tau_int": [0.5, 1.5, 0.5],
+        "down_runs.n_eff": [4.0, 3.0, 5.0],
+        "down_runs.p10_s": [1.0, 3.0, 7.0], "down_runs.p50_s": [5.0, 9.0, 11.0],
+        "down_runs.p90_s": [10.0, 20.0, 30.0]})
+    series = pd.DataFrame({"config_hash": ["x", "y", "z"], "time.horizon_s": [100.0] * 3, "step_s": [1.0] * 3,
+                           "service.policy": ["bpc", "mpc", "mpc"], "n_satellites": [500, 500, 3000],
+                           "series.S.tau_int": [10.0, 20.0, 40.0], "series.S.n_eff": [5.0, 2.5, 1.25]})
+    subsets = (("BPC", "service.policy", lambda v: v == "bpc"), ("MPC", "service.policy", lambda v: v == "mpc"),
+               ("big", "n_satellites", lambda v: v >= 1000), ("none", "n_satellites", lambda v: v > 10**6),
+               ("absent", "ground.alpha", lambda v: v > 0))
+    sub = autocorrelation_by_subset(waits, series, subsets=subsets, thresholds=(0.5,))
+    assert list(dict.fromkeys(sub["subset"])) == ["BPC", "MPC", "big"]  # empty and missing families give no rows
+    mpc = sub[(sub["subset"] == "MPC") & (sub["quantity"] == "down_runs@0.5")].iloc[0]
+    # y and z: medians of p10/p50/p90 (3, 7) -> 5, (9, 11) -> 10, (20, 30) -> 25; tau mean 1.0; N_eff 3..5
+    assert (mpc["configs"], mpc["p10_s"], mpc["p50_s"], mpc["p90_s"]) == (2, 5.0, 10.0, 25.0)
+    assert (mpc["tau_int_mean"], mpc["n_eff_min"], mpc["n_eff_max"]) == (1.0, 3.0, 5.0)
+    s_big = sub[(sub["subset"] == "big") & (sub["quantity"] == "average active-link strength S")].iloc[0]
+    assert (s_big["configs"], s_big["tau_int_mean"], s_big["tau_int_std"]) == (1, 40.0, 0.0)
+
+
 # --------------------------------------------------------------------------
 # Report files
 

@@ -216,10 +216,12 @@ def _with_family(df, name, fn, *cols):
 
 
 def _envelope_long(df, group_cols, budget_col, budgets, kind, w_max_s):
-    """Envelope per group of ``group_cols`` (one row per group x budget)."""
+    """Envelope per group of ``group_cols`` (one row per group x budget; no rows, same columns, when empty)."""
     parts = []
     if df.empty:
-        return pd.DataFrame()
+        value_cols = (["budget", "wait_s", "n_configs", "config_hash", "wait_se_s"] if kind == "wait" else
+                      ["budget", "strength", "n_configs", "n_feasible", "config_hash", "strength_se"])
+        return pd.DataFrame(columns=[*group_cols, *value_cols])
     for key, sub in df.groupby(group_cols, sort=True):
         key = key if isinstance(key, tuple) else (key,)
         if kind == "wait":
@@ -229,7 +231,8 @@ def _envelope_long(df, group_cols, budget_col, budgets, kind, w_max_s):
         for c, v in zip(group_cols, key):
             env.insert(0, c, v)
         parts.append(env)
-    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+    return pd.concat(parts, ignore_index=True) if parts else _envelope_long(df.iloc[:0], group_cols, budget_col,
+                                                                           budgets, kind, w_max_s)
 
 
 def _best_per(df, group_cols, kind, w_max_s):
@@ -329,6 +332,59 @@ def autocorrelation_tables(waits, series, criterion="city", window_s=1.0):
     timeseries = pd.DataFrame(ts, columns=["metric", "configs", "tau_int_mean_s", "tau_int_std_s",
                                            "n_eff_min", "n_eff_max"])
     return by_th, timeseries
+
+
+# The paper's Tables (paper.tex, tab:tau_int_waits_by_th and tab:tau_int_timeseries): "median p10/p50/p90
+# down-run durations (seconds) across experiments", tau_int in events and N_eff range; per-second series.
+PAPER_TABLE1 = {0.5: {"p10_s": 1.0, "p50_s": 5.0, "p90_s": 13.0, "tau": 0.5, "n_eff": (0, 56)},
+                0.7: {"p10_s": 2.3, "p50_s": 23.0, "p90_s": 64.2, "tau": 0.5, "n_eff": (0, 55)},
+                0.9: {"p10_s": 6.1, "p50_s": 73.0, "p90_s": 121.0, "tau": 0.5, "n_eff": (1, 55)}}
+PAPER_TABLE2 = {"average active-link strength S": {"tau_s": (17.7, 6.5), "n_eff": (272, 538)},
+                "largest connected component fraction": {"tau_s": (18.5, 8.8), "n_eff": (252, 659)}}
+
+# Design families whose Tables 1 and 2 the report shows apart (label, column, predicate on the column)
+AUTOCORR_SUBSETS = (
+    ("BPC (T = 2)", "service.policy", lambda v: v == "bpc"),
+    ("MPC (T = 3..7)", "service.policy", lambda v: v == "mpc"),
+    ("N_sat < 1000", "n_satellites", lambda v: v < 1000),
+    ("1000 <= N_sat < 2500", "n_satellites", lambda v: (v >= 1000) & (v < 2500)),
+    ("N_sat >= 2500", "n_satellites", lambda v: v >= 2500),
+    ("altitude <= 700 km", "constellation.altitude_km", lambda v: v <= 700),
+    ("altitude 800-1000 km", "constellation.altitude_km", lambda v: (v > 700) & (v <= 1000)),
+    ("altitude >= 1100 km", "constellation.altitude_km", lambda v: v > 1000),
+)
+
+
+def autocorrelation_by_subset(waits, series, criterion="city", window_s=1.0, subsets=AUTOCORR_SUBSETS,
+                              thresholds=(0.5, 0.7, 0.9)):
+    """:func:`autocorrelation_tables` per design family: one row per (family, quantity).
+
+    Returns a long table: ``subset``, ``configs``, ``quantity`` (``down_runs@<theta>``, or a series
+    metric) and the columns of the two tables (NaN where they do not apply). A family absent from the
+    results (its column missing, or no configuration) gives no rows.
+    """
+    rows = []
+    for label, col, pred in subsets:
+        if series.empty or col not in series:
+            continue
+        hashes = set(series.loc[np.asarray(pred(series[col])), "config_hash"])
+        if not hashes:
+            continue
+        by_th, ts = autocorrelation_tables(waits[waits["config_hash"].isin(hashes)],
+                                           series[series["config_hash"].isin(hashes)], criterion, window_s)
+        for r in by_th.itertuples():
+            if any(math.isclose(r.threshold, t) for t in thresholds):
+                rows.append({"subset": label, "configs": len(hashes), "quantity": f"down_runs@{r.threshold:g}",
+                             "p10_s": r.p10_s, "p50_s": r.p50_s, "p90_s": r.p90_s,
+                             "tau_int_mean": r.tau_int_mean_events, "tau_int_std": r.tau_int_std_events,
+                             "n_eff_min": r.n_eff_min, "n_eff_max": r.n_eff_max})
+        for r in ts.itertuples():
+            rows.append({"subset": label, "configs": len(hashes), "quantity": r.metric,
+                         "p10_s": math.nan, "p50_s": math.nan, "p90_s": math.nan,
+                         "tau_int_mean": r.tau_int_mean_s, "tau_int_std": r.tau_int_std_s,
+                         "n_eff_min": r.n_eff_min, "n_eff_max": r.n_eff_max})
+    return pd.DataFrame(rows, columns=["subset", "configs", "quantity", "p10_s", "p50_s", "p90_s", "tau_int_mean",
+                                       "tau_int_std", "n_eff_min", "n_eff_max"])
 
 
 def grid_columns(df, exclude=()):

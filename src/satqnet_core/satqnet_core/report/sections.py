@@ -30,6 +30,9 @@ from .envelopes import (
     alpha_family,
     grid_text,
     shared_grid,
+    PAPER_TABLE1,
+    PAPER_TABLE2,
+    autocorrelation_by_subset,
     autocorrelation_tables,
     select_waits,
     service_family,
@@ -586,6 +589,59 @@ def _section_autocorr(doc, ctx, waits, series):
                     f"{_fmt(r.n_eff_min, '.0f')}-{_fmt(r.n_eff_max, '.0f')}"] for r in ts.itertuples()],
                   caption="Per-second series: tau_int in seconds (mean +- std over configurations) and N_eff = "
                           f"N / (2 tau_int) range. {ctx.line(series)}. Numbers: data/autocorr_timeseries.csv.")
+    _autocorr_beside_paper(doc, ctx, waits, series, by_th, ts)
+
+
+def _autocorr_beside_paper(doc, ctx, waits, series, by_th, ts):
+    """Tables 1 and 2 beside the paper's, and per design family (where a median over 'experiments' lands)."""
+    o = ctx.options
+    if by_th.empty and ts.empty:
+        return
+    horizon = sorted(set(series["time.horizon_s"].astype(float))) if "time.horizon_s" in series else []
+    h_text = "horizon " + ", ".join(f"{h:g} s" for h in horizon) if horizon else "horizon unknown"
+    rows = []
+    for th, ref in PAPER_TABLE1.items():
+        ours = by_th[np.isclose(by_th["threshold"], th)]
+        if ours.empty:
+            continue
+        r = ours.iloc[0]
+        rows.append([f"{th:g}", f"{ref['p10_s']:g} / {ref['p50_s']:g} / {ref['p90_s']:g}",
+                     f"{_fmt(r.p10_s, '.1f')} / {_fmt(r.p50_s, '.1f')} / {_fmt(r.p90_s, '.1f')}",
+                     f"{ref['tau']:g} +- 0.0", f"{_fmt(r.tau_int_mean_events)} +- {_fmt(r.tau_int_std_events, '.2g')}",
+                     f"{ref['n_eff'][0]}-{ref['n_eff'][1]}", f"{r.n_eff_min:.0f}-{r.n_eff_max:.0f}"])
+    for metric, ref in PAPER_TABLE2.items():
+        ours = ts[ts["metric"] == metric]
+        if ours.empty:
+            continue
+        r = ours.iloc[0]
+        rows.append([metric, "", "", f"{ref['tau_s'][0]:g} +- {ref['tau_s'][1]:g} s",
+                     f"{_fmt(r.tau_int_mean_s)} +- {_fmt(r.tau_int_std_s, '.2g')} s",
+                     f"{ref['n_eff'][0]}-{ref['n_eff'][1]}", f"{_fmt(r.n_eff_min, '.0f')}-{_fmt(r.n_eff_max, '.0f')}"])
+    if rows:
+        doc.table(["threshold / metric", "paper p10 / p50 / p90 (s)", "ours", "paper tau_int", "ours",
+                   "paper N_eff", "ours"], rows,
+                  caption="Tables 1 and 2 beside the paper's (paper.tex, tab:tau_int_waits_by_th and "
+                          f"tab:tau_int_timeseries; its horizon 4 h). Ours: {h_text}, the medians and means over "
+                          f"this sweep's configurations with the paper's method. {ctx.line(series)}.")
+    sub = autocorrelation_by_subset(waits, series, o.criterion, o.window_s)
+    sub.to_csv(doc.out / "data" / "autocorr_by_subset.csv", index=False)
+    if sub.empty:
+        return
+    out = []
+    for label, g in sub.groupby("subset", sort=False):
+        cells = [label, int(g["configs"].iloc[0])]
+        for th in (0.5, 0.7, 0.9):
+            r = g[g["quantity"] == f"down_runs@{th:g}"]
+            cells.append("-" if r.empty else f"{_fmt(r.p10_s.iloc[0], '.1f')} / {_fmt(r.p50_s.iloc[0], '.1f')} / "
+                         f"{_fmt(r.p90_s.iloc[0], '.1f')} ({r.n_eff_min.iloc[0]:.0f}-{r.n_eff_max.iloc[0]:.0f})")
+        for metric in PAPER_TABLE2:
+            r = g[g["quantity"] == metric]
+            cells.append("-" if r.empty else f"{_fmt(r.tau_int_mean.iloc[0])} +- {_fmt(r.tau_int_std.iloc[0], '.2g')}")
+        out.append(cells)
+    doc.table(["design family", "configs", "theta 0.5: p10/p50/p90 s (N_eff)", "theta 0.7", "theta 0.9",
+               "tau_int S (s)", "tau_int LCC (s)"], out,
+              caption="The same statistics per design family (a configuration is in every family it matches): "
+                      "where in the design space the paper's numbers lie. Numbers: data/autocorr_by_subset.csv.")
 
 
 def _section_overview(doc, ctx, res):
