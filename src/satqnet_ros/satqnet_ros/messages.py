@@ -203,7 +203,21 @@ def to_cloud(table, stamp, frame_id=FRAME_ID):
     return msg
 
 
+_DTYPE_CACHE = {}  # (fields, point_step, is_bigendian) -> dtype: every epoch's message has the same layout
+
+
 def _dtype_of(msg):
+    key = (tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields), int(msg.point_step),
+           bool(msg.is_bigendian))
+    dtype = _DTYPE_CACHE.get(key)
+    if dtype is None:
+        dtype = _make_dtype(msg)
+        if len(_DTYPE_CACHE) < 256:  # a handful of layouts in a run; a stream of odd ones is not kept
+            _DTYPE_CACHE[key] = dtype
+    return dtype
+
+
+def _make_dtype(msg):
     names, formats, offsets = [], [], []
     for f in msg.fields:
         if f.datatype not in _FIELD_TO_NP:
