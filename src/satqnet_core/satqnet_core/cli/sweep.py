@@ -47,6 +47,10 @@ def register(subparsers):
     p.add_argument("--seed", type=_seed, default=0, metavar="S", help="seed of --sample (default 0)")
     p.add_argument("--dry-run", action="store_true",
                    help="expand and validate, print the configuration counts, run nothing")
+    p.add_argument("--cost-from", metavar="DIR",
+                   help="estimate the sweep's core-hours from the measured wall times of a sample of it in DIR "
+                        "(a sweep output directory, e.g. of --sample 300), per stratum, with a standard error "
+                        "and the time on --workers workers; implies --dry-run")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
     return p
@@ -66,8 +70,9 @@ def cmd_sweep(args):
         n_all, n_strata = len(points), len(strata(points))
         points = sample_points(points, args.sample, args.seed)
         print(f"sample of {len(points)} out of {n_all} configurations ({n_strata} strata, seed {args.seed})")
+    cost = _cost_from(points, args.cost_from) if args.cost_from else None
     out = Path(args.out) if args.out else default_out_dir(spec)
-    if out.exists() or not args.dry_run:
+    if out.exists() or not (args.dry_run or args.cost_from):
         out_dir(out)
     store = ResultStore(out)
     cached = sum(1 for p in points if store.is_done(p.config_hash))
@@ -83,7 +88,11 @@ def cmd_sweep(args):
     fc = fused_cost(points)
     print(f"fused: {fc['passes']} passes over {fc['satellite_epochs']:.3g} satellite-epochs (propagation and "
           f"visibility shared), {fc['edge_builders']} edge builders, {fc['forests']} window forests")
-    if args.dry_run:
+    if cost is not None:
+        from ..sweep.cost import format_estimate
+
+        print("\n".join(format_estimate(cost, args.cost_from, args.workers or _default_workers())))
+    if args.dry_run or cost is not None:
         return 0
     outcome = run_sweep(points, out, spec=spec, workers=workers, dask=args.dask,
                         retry_failed=args.retry_failed, progress=not args.quiet)
@@ -92,6 +101,17 @@ def cmd_sweep(args):
     if outcome.interrupted:
         return 130
     return 1 if outcome.failed else 0
+
+
+def _cost_from(points, path):
+    """:func:`~satqnet_core.sweep.cost.estimate_from_sample` of ``points`` from DIR; a bad DIR names --cost-from."""
+    from ..errors import ConfigError
+    from ..sweep.cost import estimate_from_sample
+
+    try:
+        return estimate_from_sample(points, path)
+    except ConfigError as exc:
+        raise ConfigError("--cost-from", path, exc.allowed) from None
 
 
 def _default_workers():
