@@ -5,7 +5,7 @@ a sample of the sweep (``--sample N --seed S``); every finished
 configuration's ``series`` part records ``timing.wall_s``, the seconds its
 worker spent on it (scenario, engine, statistics; not the driver's parquet
 writes). The estimate is a separate ratio estimator over the strata of
-:mod:`.sample` (Cochran, *Sampling Techniques*, 3rd ed., section 6.10): per
+:mod:`.sample` (Cochran, *Sampling Techniques*, 3rd ed., chapter 6): per
 stratum h, the measured seconds per satellite-epoch
 
     R_h = sum(wall_s) / sum(satellite-epochs)   over h's measured configurations
@@ -39,7 +39,9 @@ recognised in a store. Three totals come out:
   phi the fraction of a configuration's cost its pass shares; phi is
   measured on the sample's fused passes against the unfused rates
   (phi = sum(U_g - W_g) / sum(U_g (1 - 1/n_g))), and not derivable when the
-  sample ran no pass of two or more.
+  sample ran no pass of two or more. Its standard error adds the unfused
+  one and that of phi (a ratio over the m fused passes; none below m = 2)
+  in quadrature.
 
 Core-hours are the sum of per-configuration wall seconds / 3600, on the
 assumption of one core per worker (a local sweep's default: as many workers
