@@ -57,6 +57,7 @@ so a script that calls :func:`run_sweep` needs the usual
 ``if __name__ == "__main__":`` guard.
 """
 
+from .cost import CostEstimate, estimate_from_sample, read_sample_timings
 from .filters import DERIVED_NAMES, Filter, filter_names, parse_filter
 from .runner import SweepOutcome, run_config, run_sweep
 from .spec import SweepBlock, SweepPoint, SweepSpec, default_out_dir, expand_sweep, load_sweep
@@ -82,5 +83,8 @@ __all__ = [
     "series_row",
     "default_out_dir",
     "DERIVED_NAMES",
+    "CostEstimate",
+    "estimate_from_sample",
+    "read_sample_timings",
 ]
 
