@@ -341,6 +341,34 @@ def test_fine_ads_figure_compares_city_lists_and_main_figures_keep_the_main_list
     assert "24 configurations" in main
 
 
+def test_kept_results_regenerate_the_same_report(tmp_path):
+    """--keep-results: a compact copy (one file per table) beside the report; the report of the copy is the same."""
+    from satqnet_core.sweep import read_results
+
+    root = tmp_path / "sweep"
+    synthetic_results(root, keep=lambda o: o["P"] == 120)
+    (root / "results" / "waits" / "part-other.parquet").write_bytes(b"not parquet")  # a damaged part is skipped
+    out = tmp_path / "report"
+    args = ["--no-snap-counts", "--no-station-map", "--dpi", "30"]
+    assert cli.main(["report", str(root), "--out", str(out), "--keep-results"] + args) == 0
+    assert sorted(p.name for p in (out / "results" / "waits").iterdir()) == ["part-compact.parquet"]
+    a, b = read_results(root), read_results(out)
+    for table in ("waits", "series"):
+        pd.testing.assert_frame_equal(a[table].reset_index(drop=True), b[table].reset_index(drop=True))
+    again = tmp_path / "again"
+    assert cli.main(["report", str(out), "--out", str(again)] + args) == 0
+    drop_source = [line for line in (out / "report.md").read_text().splitlines() if str(tmp_path) not in line]
+    assert [line for line in (again / "report.md").read_text().splitlines() if str(tmp_path) not in line] == drop_source
+    for csv in (out / "data").glob("*.csv"):
+        assert (again / "data" / csv.name).read_text() == csv.read_text(), csv.name
+    # in place (the committed layout): the report folder is its own results; an earlier report's leftovers go
+    (out / "figures" / "stale_figure.png").write_bytes(b"old")
+    (out / "data" / "stale_table.csv").write_text("old\n")
+    assert cli.main(["report", str(out), "--out", str(out), "--keep-results"] + args) == 0
+    assert not (out / "figures" / "stale_figure.png").exists() and not (out / "data" / "stale_table.csv").exists()
+    pd.testing.assert_frame_equal(read_results(out)["waits"], b["waits"])
+
+
 def test_report_says_what_is_missing_instead_of_crashing(tmp_path):
     root = tmp_path / "sweep"
     # No BPC, no single shell, one altitude.

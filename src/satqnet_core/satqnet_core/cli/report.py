@@ -45,6 +45,9 @@ def register(subparsers):
     p.add_argument("--no-snap-counts", dest="snap_counts", action="store_false",
                    help="do not compute land-snapped station counts over alpha for the lattice figure "
                         "(the first run loads the land mask: ~1 GB, seconds per new alpha)")
+    p.add_argument("--keep-results", action="store_true",
+                   help="also write a compact copy of the results (one Parquet file per table, sweep.json) into "
+                        "the report folder, so `satqnet report <that folder>` regenerates the report from it")
     p.set_defaults(func=cmd_report)
     return p
 
@@ -65,6 +68,10 @@ def cmd_report(args):
     if not Path(args.results).is_dir():
         raise ConfigError("RESULTS", args.results, "a sweep output directory (holding results/)")
     out = out_dir(Path(args.out) if args.out else Path(args.results) / "report")
+    if args.keep_results:
+        from ..sweep import compact_results
+
+        compact_results(args.results, out)
     md = write_report(args.results, out, opts)
     print(f"report: {md} (and report.html, {len(list((out / 'figures').glob('*.png')))} figures, "
           f"CSV in {out / 'data'})")

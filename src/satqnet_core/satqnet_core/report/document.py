@@ -196,7 +196,9 @@ def write_report(results, out_dir, options=None):
         A sweep output directory, or the dict of
         :func:`satqnet_core.sweep.read_results`.
     out_dir : str or Path
-        Report folder (created).
+        Report folder (created). Its ``figures/`` and ``data/`` are the
+        report's own: PNG and CSV files an earlier report left there are
+        removed, so nothing stale sits beside the new report.
     options : ReportOptions, optional
 
     Returns
@@ -209,6 +211,9 @@ def write_report(results, out_dir, options=None):
     out = Path(out_dir)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "data").mkdir(parents=True, exist_ok=True)
+    # a figure or table of an earlier report that this one does not make must not linger beside it
+    for old in [*(out / "figures").glob("*.png"), *(out / "data").glob("*.csv")]:
+        old.unlink()
     name = res.get("manifest", {}).get("name") or (Path(results).name if not isinstance(results, dict) else "sweep")
     waits, series = res["waits"], res["series"]
     base_all = select_waits(waits, options.criterion, options.window_s)

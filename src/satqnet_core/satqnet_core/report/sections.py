@@ -415,14 +415,17 @@ def _section_secondary(doc, ctx, base):
     else:
         doc.missing(f"no configurations with {list(o.planes_panels)} planes.")
 
-    # (b) wait and strength vs planes at S = spp_ref, per altitude.
-    sp = sel[_eq(sel, "constellation.sats_per_plane", o.spp_ref)]
+    # (b) wait and strength vs planes at S = spp_ref (else the swept S nearest to it), per altitude.
+    spps_all = sorted(set(sel["constellation.sats_per_plane"].astype(int)))
+    s_ref = o.spp_ref if o.spp_ref in spps_all else min(spps_all, key=lambda v: (abs(v - o.spp_ref), v))
+    sp = sel[_eq(sel, "constellation.sats_per_plane", s_ref)]
     sp = shared_grid(sp, "constellation.altitude_km", alts, ("constellation.altitude_km",))
+    s_text = f"S = {s_ref}" + ("" if s_ref == o.spp_ref else f" (the swept value nearest to {o.spp_ref})")
     _vs_planes(doc, ctx, sp, "constellation.altitude_km", alts, lambda h: f"{h:g} km", alt_color, ths,
                "secondary_vs_planes_altitude",
                f"Mean forward wait (top) and latency-conditioned strength (bottom, W_max = {o.w_max_s:g} s) vs "
-               f"number of orbital planes per altitude at S = {o.spp_ref} satellites per plane",
-               f"no configurations with {o.spp_ref} satellites per plane over several plane counts.",
+               f"number of orbital planes per altitude at {s_text} satellites per plane",
+               f"no configurations with {s_ref} satellites per plane over several plane counts.",
                grid="shared " + grid_text(sp, ("constellation.altitude_km",)))
     # (c) vs planes per S at the reference altitude.
     sh = sel[_eq(sel, "constellation.altitude_km", o.altitude_ref_km)]

@@ -61,7 +61,7 @@ from .cost import CostEstimate, estimate_from_sample, read_sample_timings
 from .filters import DERIVED_NAMES, Filter, filter_names, parse_filter
 from .runner import SweepOutcome, run_config, run_sweep
 from .spec import SweepBlock, SweepPoint, SweepSpec, default_out_dir, expand_sweep, load_sweep
-from .store import ResultStore, config_columns, flatten_config, read_results, series_row, waits_rows
+from .store import ResultStore, compact_results, config_columns, flatten_config, read_results, series_row, waits_rows
 
 __all__ = [
     "SweepBlock",
@@ -77,6 +77,7 @@ __all__ = [
     "run_sweep",
     "ResultStore",
     "read_results",
+    "compact_results",
     "flatten_config",
     "config_columns",
     "waits_rows",

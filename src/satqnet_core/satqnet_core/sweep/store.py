@@ -267,6 +267,48 @@ def _read_table(folder):
     return pd.concat(frames, ignore_index=True, sort=False) if frames else pd.DataFrame()
 
 
+def compact_results(src, dst):
+    """Copy a sweep's results into ``dst`` as one Parquet file per table (zstd), with its ``sweep.json``.
+
+    The copy reads back exactly as the original (:func:`read_results`: the same
+    rows, configurations marked done only) and is small enough to commit beside
+    a report (a 654-configuration sweep: about 1.6 MB instead of 39 MB of
+    per-configuration parts), so ``satqnet report dst`` regenerates the
+    report. A previous compact copy in ``dst`` is replaced.
+
+    Returns
+    -------
+    Path
+        ``dst``.
+    """
+    import shutil
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    res = read_results(src)
+    dst = Path(dst)
+    for table in ("waits", "series", "errors"):
+        folder = dst / "results" / table
+        folder.mkdir(parents=True, exist_ok=True)
+        for old in folder.glob("part-*.parquet"):
+            old.unlink()
+        df = res[table]
+        if not df.empty:
+            tmp = folder / ".part-compact.parquet.tmp"
+            pq.write_table(pa.Table.from_pandas(df, preserve_index=False), str(tmp), compression="zstd",
+                           compression_level=9)
+            tmp.replace(folder / "part-compact.parquet")
+    manifest = _results_root(src) / "sweep.json"
+    if manifest.resolve() == (dst / "sweep.json").resolve():
+        pass
+    elif manifest.is_file():
+        shutil.copyfile(manifest, dst / "sweep.json")
+    else:  # the report names a sweep by its manifest, else by its folder: keep the original's name
+        (dst / "sweep.json").write_text(json.dumps({"name": _results_root(src).resolve().name}) + "\n")
+    return dst
+
+
 def read_results(path):
     """Read a sweep's Parquet dataset back.
 
