@@ -143,8 +143,13 @@ def main(argv=None):
             lat["not_ok"] += one["not_ok"]
             runs["quiet"].append(quiet["timing"])
             runs["loaded"].append(loaded["timing"])
-            same &= ({k: v for k, v in quiet.items() if k != "timing"}
-                     == {k: v for k, v in loaded.items() if k != "timing"})
+            diff = sorted(k for k in set(quiet) | set(loaded)
+                          if k != "timing" and quiet.get(k) != loaded.get(k))
+            if diff:
+                print(f"run {rep}: the summaries differ in {diff}: "
+                      + "; ".join(f"{k}: {quiet.get(k)} / {loaded.get(k)}" for k in diff if k == "integrity"),
+                      file=sys.stderr)
+            same &= not diff
 
     def med(kind, key):
         return float(np.median([t[key] for t in runs[kind]]))
