@@ -6,7 +6,7 @@
 # has its default in the node's declaration (`ros2 param describe`), so `-p`
 # after --params-file (or a second params file) sets it as ROS users expect:
 #   controller_node: mode lockstep|realtime|external, real_time_factor 1.0,
-#     lockstep_window 16, resend_timeout_s 2.0, lookahead_s 600.0, forecast true, start_paused false,
+#     lockstep_window 8, resend_timeout_s 2.0, lookahead_s 600.0, forecast true, start_paused false,
 #     wait_for_pipeline true, write_run_dir true, out_dir "" (runs/<UTC
 #     timestamp>-<config hash>-<namespace>, unique), shutdown_when_done true,
 #     finish_timeout_s 30.0; use_sim_time false (it publishes the clock)

@@ -62,6 +62,10 @@ class _Processes:
     def log(self, name):
         return "\n".join(p.read_text() for p in sorted(self.params_file.parent.glob(f"{name}.*.log")))
 
+    def logs(self):
+        """Every node's log and exit status (for a failing assertion's message)."""
+        return "\n".join(f"--- {n} (status {p.poll()}):\n{self.log(n)[-3000:]}" for n, p in self.procs.items())
+
     def stop_all(self):
         for p in self.procs.values():
             if p.poll() is None:
@@ -152,8 +156,8 @@ def test_link_service_restart_mid_run_loses_and_repeats_nothing(processes, tmp_p
             return reply.success
 
         for k in range(10):  # paused lockstep: epochs 0..9 go through the original pipeline
-            assert spin_until(ex, step_accepted, DEADLINE_S), f"step to epoch {k}"
-            assert spin_until(ex, lambda k=k: k in seen_k, DEADLINE_S), f"epoch {k}"
+            assert spin_until(ex, step_accepted, DEADLINE_S), f"step to epoch {k}\n{pr.logs()}"
+            assert spin_until(ex, lambda k=k: k in seen_k, DEADLINE_S), f"epoch {k}\n{pr.logs()}"
 
         link = pr.procs["link_service_node"]
         link.kill()

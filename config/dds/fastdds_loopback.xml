@@ -21,11 +21,6 @@
       <transport_descriptor>
         <transport_id>satqnet_shm</transport_id>
         <type>SHM</type>
-        <!-- 4 MiB instead of Fast DDS's 512 KiB: a full lockstep window of
-             satellites tables (16 x about 100 kB) fits while a reader's
-             receive thread waits for a core; a full segment drops the sample,
-             and a reliable writer repairs it only at its next heartbeat -->
-        <segment_size>4194304</segment_size>
       </transport_descriptor>
       <transport_descriptor>
         <transport_id>satqnet_udp_loopback</transport_id>

@@ -139,7 +139,7 @@ def namespace_ros_args(namespace, with_ns=True):
 # queue (/clock, satellites, edges) holds EPOCH_QUEUE_DEPTH messages, so no
 # epoch of a full window is ever overwritten in a reader's queue.
 EPOCH_QUEUE_DEPTH = 32
-LOCKSTEP_WINDOW_DEFAULT = 16
+LOCKSTEP_WINDOW_DEFAULT = 8
 # /clock is published reliable and read best-effort, keep-last, like rclcpp's
 # ClockQoS: our subscribers then also match best-effort clock sources
 # (rosbag2, simulators), and TimeSource subscribers match us. A clock lost in
