@@ -130,12 +130,14 @@ def test_link_service_restart_mid_run_loses_and_repeats_nothing(processes, tmp_p
     ex.add_node(probe)
     try:
         seen_k = []
+        # transient-local, as the connectivity node publishes metrics: a probe whose reader the writer
+        # matches only after epoch 0 went out still gets it from the writer's history
         metrics_sub = probe.create_subscription(
-            Metrics, "/satqnet/metrics", lambda m: seen_k.append(m.k), common.QOS_TABLE)
+            Metrics, "/satqnet/metrics", lambda m: seen_k.append(m.k), common.QOS_RESULTS)
         clocks = []
         clock_sub = probe.create_subscription(Clock, "/clock", clocks.append, common.QOS_CLOCK)
-        # metrics are volatile: the probe must be matched with the connectivity
-        # node (and the controller's clock) before the first epoch goes out
+        # the probe must be matched with the connectivity node (and the controller's clock) before the
+        # first epoch goes out
         assert spin_until(ex, lambda: metrics_sub.get_publisher_count() >= 1
                           and clock_sub.get_publisher_count() >= 1, DEADLINE_S)
         step = probe.create_client(Trigger, "/satqnet/controller_node/step")
