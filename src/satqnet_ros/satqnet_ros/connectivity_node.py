@@ -152,12 +152,12 @@ class ConnectivityNode(Node):
                                   self._last_msgs):
                     pub.publish(m)
             return
+        if k > nxt and nxt == 0:
+            self.stale += 1
+            return
         edges = EdgeList(rows["station_a"].astype(np.int32), rows["station_b"].astype(np.int32),
                          rows["satellite"].astype(np.int32), np.ascontiguousarray(rows["rate_hz"]))
         if k > nxt:
-            if nxt == 0:
-                self.stale += 1
-                return
             if self.controller_mode == "lockstep":
                 if len(self._early) < MAX_EARLY_EPOCHS or k in self._early:
                     self._early[k] = edges
@@ -169,12 +169,10 @@ class ConnectivityNode(Node):
                 self.held += 1
                 self._push(self._last_edges, held=True)
         self._push(edges, held=False)
-        while self._early:  # epochs that came early, now in order
-            for j in [j for j in self._early if j < self.next_epoch]:
-                del self._early[j]
-            if self.next_epoch not in self._early:
-                break
+        while self.next_epoch in self._early:  # epochs that came early, now in order
             self._push(self._early.pop(self.next_epoch), held=False)
+        for j in [j for j in self._early if j < self.next_epoch]:  # passed by a hold: never pushed again
+            del self._early[j]
 
     def _push(self, edges, held):
         m = self.conn.push(edges)

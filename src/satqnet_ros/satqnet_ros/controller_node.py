@@ -405,7 +405,7 @@ class ControllerNode(Node):
             self.resends += 1
             problems = self.watch.problems(self.k_pub, self._stale_s())
             self._watch_text = "; ".join(problems)
-            first = self._answered + 1 if self.mode == "lockstep" else self.k_pub
+            first = self._first_awaited()
             epochs = f"epoch {first}" if first == self.k_pub else f"epochs {first}..{self.k_pub}"
             self.get_logger().warn(f"no metrics for {epochs} in {now - self._t_pub:.1f} s: "
                                    f"{self._watch_text or 'every stage is up'}; sending /clock again")
@@ -449,10 +449,13 @@ class ControllerNode(Node):
         while self.k_pub < last:
             self._publish_epoch(self.k_pub + 1)
 
+    def _first_awaited(self):
+        """The first epoch whose metrics are awaited: lockstep waits on every epoch in flight, the others on k_pub."""
+        return self._answered + 1 if self.mode == "lockstep" else self.k_pub
+
     def _resend_in_flight(self):
-        """Publish the clocks of the epochs whose metrics are awaited again, in order (lockstep: all in flight)."""
-        first = self._answered + 1 if self.mode == "lockstep" else self.k_pub
-        for k in range(max(first, 0), self.k_pub + 1):
+        """Publish the clocks of the epochs whose metrics are awaited again, in order."""
+        for k in range(max(self._first_awaited(), 0), self.k_pub + 1):
             self._clock_pub.publish(self.sim.clock(k))
         self._t_pub = time.monotonic()
 

@@ -104,7 +104,7 @@ class OrbitNode(Node):
             self.get_logger().warn(f"/clock epoch {k} outside the trace 0..{self.n_epochs - 1}: ignored",
                                    throttle_duration_sec=5.0)
             return
-        if k > self.last_k + 1 >= 1:
+        if self.last_k >= 0 and k > self.last_k + 1:
             self.clock_gaps += 1  # epochs between last_k and k never came (lost, or skipped in realtime)
         t = set_ecef_m(self._table, self.positions_ecef_m(k))
         self._pub.publish(to_cloud(t, self.sim.stamp(k)))
